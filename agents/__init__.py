@@ -1,0 +1,1 @@
+"""Control agents for the AtmoTether environment (reference LQR and learned policies)."""

@@ -1,0 +1,192 @@
+"""Physical parameters and model options, as frozen dataclasses validated at construction.
+
+Names follow the symbols of Biswell & Puig-Suari (1999), Tables 1 and 2; every value is in SI units
+(m, kg, s, rad). Kilometres appear only at the edges (configs, command lines, plots).
+
+``r_cp`` and ``I_p`` are not given by the paper. The defaults are the values that
+:func:`tether_env.analysis.calibration.calibrate_probe` finds when it fits the fast plate mode at
+``l_t = 300 km, lambda = 0.5`` to the paper's ``6.86e-4 +/- 2.22j``; rerun it to check them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from typing import Literal
+
+TetherDragModel = Literal["paper", "exact"]
+_TETHER_DRAG_MODELS = ("paper", "exact")
+
+
+def check_range(
+    name: str,
+    value: float,
+    low: float = -math.inf,
+    high: float = math.inf,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> None:
+    """Raise ``ValueError`` naming ``name``, its value and the allowed range unless ``value`` lies in it.
+
+    Parameters
+    ----------
+    name: the parameter's name, as the user spells it.
+    value: the value to check; NaN and infinities are always rejected.
+    low, high: the bounds of the allowed range.
+    low_open, high_open: whether the bound itself is excluded.
+    """
+    lo = "(" if low_open or math.isinf(low) else "["
+    hi = ")" if high_open or math.isinf(high) else "]"
+    allowed = f"{lo}{low:g}, {high:g}{hi}"
+    if isinstance(value, bool):
+        raise ValueError(f"{name} = {value!r} is not a number; allowed range {allowed}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r} is not a number; allowed range {allowed}") from None
+    value = v  # report numpy scalars as plain numbers
+    ok = math.isfinite(v)
+    ok = ok and (v > low if low_open else v >= low)
+    ok = ok and (v < high if high_open else v <= high)
+    if not ok:
+        raise ValueError(f"{name} = {value!r} is outside the allowed range {allowed}")
+
+
+def _check_positive(obj: object, *names: str) -> None:
+    for name in names:
+        check_range(name, getattr(obj, name), 0.0, low_open=True)
+
+
+@dataclass(frozen=True)
+class MarsParams:
+    """Mars and its atmosphere (paper Table 1).
+
+    | field     | meaning                                   | unit    | paper value      |
+    |-----------|-------------------------------------------|---------|------------------|
+    | R_planet  | planet radius                             | m       | 3398 km          |
+    | mu        | gravitational parameter                   | m^3/s^2 | 4.28e4 km^3/s^2  |
+    | Omega_P   | rotation rate (atmosphere co-rotates)     | rad/s   | 7.069e-5         |
+    | rho0      | reference density                         | kg/m^3  | 5.5e-8           |
+    | r_ref     | reference radius (from planet centre)     | m       | 3507 km          |
+    | H         | exponential scale height                  | m       | 8 km             |
+    """
+
+    R_planet: float = 3398e3
+    mu: float = 4.28e13
+    Omega_P: float = 7.069e-5
+    rho0: float = 5.5e-8
+    r_ref: float = 3507e3
+    H: float = 8e3
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "R_planet", "mu", "H", "r_ref")
+        check_range("Omega_P", self.Omega_P, -1e-2, 1e-2)
+        check_range("rho0", self.rho0, 0.0)
+
+
+@dataclass(frozen=True)
+class TetherSystemParams:
+    """The orbiter, tether and probe (paper Table 2, plus the calibrated ``r_cp`` and ``I_p``).
+
+    | field  | meaning                                                | unit     | paper value   |
+    |--------|--------------------------------------------------------|----------|---------------|
+    | m_o    | orbiter mass                                           | kg       | 1000          |
+    | h_o    | orbiter altitude at equilibrium (above R_planet)       | m        | 300 km        |
+    | eta    | tether linear density                                  | kg/m     | 0.3 kg/km     |
+    | l_t    | tether length                                          | m        | 180-300 km    |
+    | d      | tether diameter                                        | m        | 0.5 mm        |
+    | C_Dt   | tether drag coefficient                                | -        | 2             |
+    | m_p    | probe mass                                             | kg       | 500           |
+    | A_p    | plate area                                             | m^2      | 50            |
+    | C_Dp   | plate (Newtonian) normal-force coefficient             | -        | 4             |
+    | A_s    | sphere cross-section                                   | m^2      | 1             |
+    | C_Ds   | sphere drag coefficient                                | -        | 1             |
+    | r_cp   | probe c.m. to plate centre of pressure                 | m        | not given     |
+    | I_p    | probe pitch moment of inertia about its c.m.           | kg m^2   | not given     |
+    """
+
+    m_o: float = 1000.0
+    h_o: float = 300e3
+    eta: float = 0.3e-3
+    l_t: float = 300e3
+    d: float = 0.5e-3
+    C_Dt: float = 2.0
+    m_p: float = 500.0
+    A_p: float = 50.0
+    C_Dp: float = 4.0
+    A_s: float = 1.0
+    C_Ds: float = 1.0
+    r_cp: float = 4.4513
+    I_p: float = 385.47
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "m_o", "h_o", "eta", "l_t", "d", "m_p", "r_cp", "I_p")
+        for name in ("C_Dt", "A_p", "C_Dp", "A_s", "C_Ds"):
+            check_range(name, getattr(self, name), 0.0)
+
+
+@dataclass(frozen=True)
+class ModelOptions:
+    """Choices of the model that are not physical constants.
+
+    | field                     | meaning                                                        | allowed        |
+    |---------------------------|----------------------------------------------------------------|----------------|
+    | atmosphere                | aerodynamic forces on (False: vacuum, for invariant checks)    | bool           |
+    | tether_drag               | "paper": Eq. 2-4 approximation; "exact": normal-drag quadrature | paper, exact   |
+    | bulge_amplitude           | diurnal bulge eps in rho * (1 + eps cos(phi - phi_b))          | [0, 1)         |
+    | bulge_apex_longitude_rad  | phi_b, inertial longitude of the bulge apex                    | finite         |
+    | density_scale             | multiplies rho0 (model mismatch studies)                       | (0, 100]       |
+    """
+
+    atmosphere: bool = True
+    tether_drag: TetherDragModel = "paper"
+    bulge_amplitude: float = 0.0
+    bulge_apex_longitude_rad: float = 0.0
+    density_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.atmosphere, bool):
+            raise ValueError(f"atmosphere = {self.atmosphere!r} must be True or False")
+        if self.tether_drag not in _TETHER_DRAG_MODELS:
+            raise ValueError(f"tether_drag = {self.tether_drag!r} is not one of {_TETHER_DRAG_MODELS}")
+        check_range("bulge_amplitude", self.bulge_amplitude, 0.0, 1.0, high_open=True)
+        check_range("bulge_apex_longitude_rad", self.bulge_apex_longitude_rad)
+        check_range("density_scale", self.density_scale, 0.0, 100.0, low_open=True)
+
+
+@dataclass(frozen=True)
+class TetherModel:
+    """Everything the equations of motion need: planet, system and options."""
+
+    mars: MarsParams = MarsParams()
+    system: TetherSystemParams = TetherSystemParams()
+    options: ModelOptions = ModelOptions()
+
+    def __post_init__(self) -> None:
+        for name, cls in (("mars", MarsParams), ("system", TetherSystemParams), ("options", ModelOptions)):
+            if not isinstance(getattr(self, name), cls):
+                raise ValueError(f"{name} must be a {cls.__name__}, got {type(getattr(self, name)).__name__}")
+
+    def replace(self, **changes: object) -> TetherModel:
+        """A copy with fields of ``mars``, ``system`` or ``options`` changed by name.
+
+        ``model.replace(l_t=210e3, bulge_amplitude=0.25)`` is the usual way to make a variant.
+        """
+        groups = {"mars": {}, "system": {}, "options": {}}
+        owners = {f.name: g for g in groups for f in fields(getattr(self, g))}
+        for key, value in changes.items():
+            if key not in owners:
+                raise ValueError(f"unknown model parameter {key!r}; known: {sorted(owners)}")
+            groups[owners[key]][key] = value
+        return TetherModel(
+            mars=replace(self.mars, **groups["mars"]),
+            system=replace(self.system, **groups["system"]),
+            options=replace(self.options, **groups["options"]),
+        )
+
+    @property
+    def total_mass(self) -> float:
+        """Orbiter, tether and probe together, kg."""
+        s = self.system
+        return s.m_o + s.eta * s.l_t + s.m_p
