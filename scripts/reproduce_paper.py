@@ -311,8 +311,11 @@ def _fig_closed_loop(run: ClosedLoopRun, linear: ClosedLoopRun | None, eq: Equil
 # ---------------------------------------------------------------------------------------------- report
 
 
-def _rel(ours: float, paper: float) -> float | None:
-    return None if paper == 0 else (ours - paper) / abs(paper)
+def _rel(ours: float, paper: float | str) -> float | None:
+    """Relative difference; None where the paper gives a bound (a string) or zero."""
+    if isinstance(paper, str) or paper == 0:
+        return None
+    return (ours - paper) / abs(paper)
 
 
 def _comparison_rows(nominal: dict, a_n: np.ndarray, b_n: np.ndarray, lqr_K: np.ndarray, extra: dict) -> list[tuple]:
@@ -338,7 +341,7 @@ def _comparison_rows(nominal: dict, a_n: np.ndarray, b_n: np.ndarray, lqr_K: np.
             extra["plate_after_transition_magnitude"],
         )
     )
-    rows.append(("Fig. 11 residual altitude oscillation (km, paper: < 1)", 1.0, extra["fig11_residual"]))
+    rows.append(("Fig. 11 residual altitude oscillation (km)", "< 1", extra["fig11_residual"]))
     for r, vals in PAPER_A_N_ROWS.items():
         for c, v in enumerate(vals):
             rows.append((f"A_n[{r + 1},{c + 1}] (Eq. 14)", v, float(a_n[r, c])))
@@ -368,7 +371,8 @@ def _write_markdown(path: Path, report: dict, rows: list[tuple], elapsed: float)
     ]
     for name, paper, ours in rows:
         rel = _rel(ours, paper)
-        lines.append(f"| {name} | {paper:.4g} | {ours:.4g} | {'-' if rel is None else f'{100 * rel:+.1f}%'} |")
+        shown = paper if isinstance(paper, str) else f"{paper:.4g}"
+        lines.append(f"| {name} | {shown} | {ours:.4g} | {'-' if rel is None else f'{100 * rel:+.1f}%'} |")
     cal = report["calibration"]
     tr = report["transition"]
     ctrb = report["controllability_summary"]
