@@ -1,4 +1,4 @@
-"""Circular-orbit equilibria (paper Sec. III) and their continuation in lambda and tether length.
+"""Circular-orbit equilibria (paper Sec. III), continued in tether length and along lambda.
 
 An equilibrium holds every LVLH quantity constant while the frame turns at ``phidot``: the generalized
 accelerations vanish with ``Rdot_p = thetadot_t = thetadot_p = 0``. Two more conditions fix the family
@@ -7,8 +7,12 @@ accelerations vanish with ``Rdot_p = thetadot_t = thetadot_p = 0``. Two more con
 closes the force balance. Unknowns: ``R_p, theta_t, theta_p, phidot, T_x, T_y``.
 
 A cold start from a poor guess can converge to a horizontal-tether branch, so families are traced by
-continuation: first in tether length at ``lambda = 0`` from a short, nearly vacuum system, then in
-``lambda`` outwards from zero.
+continuation: first in tether length at ``lambda = 0`` from a short tether above the sensible atmosphere
+(:func:`trace_length`), then along lambda. Lambda itself is a poor continuation parameter: at high altitude
+a tiny lambda swings the probe far, and near lambda = +1 the branch folds back (the altitude transition).
+The branch is traced instead in the probe attitude ``theta_p``, with lambda an unknown
+(:func:`trace_branch`); the equilibrium at a given lambda is then solved from the bracketing points
+(:meth:`Branch.at`), on the low branch where it exists and on the high branch past the fold.
 """
 
 from __future__ import annotations
