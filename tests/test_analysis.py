@@ -2,12 +2,11 @@
 
 import numpy as np
 import pytest
-import scipy.linalg
 
 from tether_env.analysis.calibration import PAPER_PLATE_EIGENVALUE, calibrate_probe
 from tether_env.analysis.equilibrium import equilibrium_at, trace_branch, trace_length
 from tether_env.analysis.linearize import linear_rhs, linearize
-from tether_env.analysis.lqr import altitude_metrics, design_lqr, simulate_linear, simulate_nonlinear
+from tether_env.analysis.lqr import altitude_metrics, design_lqr, simulate_linear, simulate_nonlinear, zoh
 from tether_env.analysis.modes import controllability, modal_analysis, pbh_margin
 from tether_env.physics import core
 from tether_env.physics.model import pack_params, point_positions, simulate_ivp
@@ -142,10 +141,7 @@ def test_lqr_gains_match_the_papers_pattern(lqr):
 
 
 def test_papers_lqr_is_unstable_when_sampled_at_a_tenth_of_a_second(lqr, linear):
-    dt = 0.1
-    n = 7
-    M = scipy.linalg.expm(np.block([[linear.A, linear.B[:, [LAMBDA]]], [np.zeros((1, n + 1))]]) * dt)
-    phi, gamma = M[:n, :n], M[:n, n:]
+    phi, gamma = zoh(linear.A, linear.B[:, [LAMBDA]], 0.1)
     assert np.max(np.abs(np.linalg.eigvals(phi - gamma @ lqr.K[None, :]))) > 1.0
 
 

@@ -3,10 +3,18 @@
 Layout:
 
 * :mod:`tether_env.physics`: parameters, the compiled equations of motion, integrators;
-* :mod:`tether_env.analysis`: equilibria, linearisation, modes, controllability, LQR, calibration.
+* :mod:`tether_env.analysis`: equilibria, linearisation, modes, controllability, LQR, calibration;
+* :mod:`tether_env.envs`: the Gymnasium environment ``AtmoTether-v0``, registered on import.
 """
+
+import gymnasium
 
 from tether_env.physics.params import MarsParams, ModelOptions, TetherModel, TetherSystemParams
 
-__all__ = ["MarsParams", "ModelOptions", "TetherModel", "TetherSystemParams"]
+ENV_ID = "AtmoTether-v0"
+
+if ENV_ID not in gymnasium.registry:
+    gymnasium.register(id=ENV_ID, entry_point="tether_env.envs.atmotether:AtmoTetherEnv")
+
+__all__ = ["ENV_ID", "MarsParams", "ModelOptions", "TetherModel", "TetherSystemParams"]
 __version__ = "0.1.0"

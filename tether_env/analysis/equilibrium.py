@@ -23,12 +23,12 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import minimize_scalar, root
+from scipy.optimize import minimize_scalar, newton, root
 
 from tether_env.physics import core
-from tether_env.physics.model import pack_params, point_positions
+from tether_env.physics.model import pack_params, packed_point_positions
 from tether_env.physics.params import TetherModel, check_range
-from tether_env.physics.state import N_STATE, PHI_DOT, THETA_P, THETA_T, R
+from tether_env.physics.state import N_STATE, PHI_DOT, THETA_P, THETA_P_DOT, THETA_T, R
 
 
 class EquilibriumError(ValueError):
@@ -89,7 +89,7 @@ def _residual(z: NDArray, lam: float, model: TetherModel, p: NDArray) -> NDArray
     u = np.array([lam, z[4], z[5]])
     qdd = np.empty(core.N_DOF)
     core.accelerations(x, u, p, qdd)
-    pos, mass = point_positions(model, x, lam)
+    pos, mass = packed_point_positions(x, lam, p)
     mars = model.mars
     r_orbiter = np.hypot(*pos[core.PT_O])
     r_cm = np.hypot(*(mass @ pos)) / mass.sum()
@@ -110,8 +110,7 @@ def _pitch_stiffness(x: NDArray, lam: float, model: TetherModel, p: NDArray, w2:
     """Order of magnitude of d(thetaddot_p)/d(theta_p), s^-2: the plate's aerodynamic stiffness plus the
     tension's, so that the pitch residual is well scaled from vacuum-like altitudes to the deep atmosphere."""
     s = model.system
-    speed = x[R] * (x[PHI_DOT] - model.mars.Omega_P)
-    q = 0.5 * core.density(x[R], 0.0, p) * speed**2
+    q = core.dynamic_pressure(x, p)
     weight = s.m_p * model.mars.mu / x[R] ** 2
     return w2 + s.r_cp * (s.C_Dp * s.A_p * q + abs(lam) * weight) / s.I_p
 
@@ -300,14 +299,22 @@ def _blend(a: Equilibrium, b: Equilibrium, w: float) -> Equilibrium:
     )
 
 
-def trace_branch(base: Equilibrium, step_rad: float = np.radians(1.0)) -> Branch:
+def trace_branch(base: Equilibrium, step_rad: float = np.radians(1.0), until: float | None = None) -> Branch:
     """Follow the branch through ``base`` in theta_p both ways until lambda reaches -1 and +1, and locate
-    the folds of lambda(theta_p) (the altitude transition) to 1e-6 rad."""
-    sides = []
-    for direction in (-1.0, 1.0):
-        side: list[Equilibrium] = [base]
+    the folds of lambda(theta_p) (the altitude transition) to 1e-6 rad.
+
+    With ``until``, only the side towards that lambda is traced, and only until the branch first crosses
+    it: enough for :meth:`Branch.at` at that lambda, at a fraction of the cost.
+    """
+    # theta_p and lambda share their sign along the low branch, which starts at lambda = 0
+    directions = (-1.0, 1.0) if not until else (float(np.sign(until)),)
+    sides = [[base], [base]]
+    for direction in directions:
+        side = sides[0 if direction < 0 else 1]
         th = base.x[THETA_P]
         while abs(side[-1].lam) < 1.0 and abs(th) < _MAX_ATTITUDE - step_rad:
+            if until is not None and len(side) > 1 and (side[-2].lam - until) * (side[-1].lam - until) <= 0.0:
+                break
             th_next = th + direction * step_rad
 
             def solve(theta: float, guess: Equilibrium) -> Equilibrium:
@@ -318,7 +325,6 @@ def trace_branch(base: Equilibrium, step_rad: float = np.radians(1.0)) -> Branch
             except EquilibriumError:  # lambda would leave [-1, 1]: the branch ends here
                 break
             th = th_next
-        sides.append(side)
     curve = sides[0][::-1] + sides[1][1:]
 
     lams = np.array([e.lam for e in curve])
@@ -328,6 +334,11 @@ def trace_branch(base: Equilibrium, step_rad: float = np.radians(1.0)) -> Branch
         return Branch(curve=curve, fold=None, return_fold=None)
     i_fold = maxima[0]
     i_return = i_fold + int(np.argmin(lams[i_fold:]))
+    if i_return == len(curve) - 1:
+        raise EquilibriumError(
+            f"the branch at l_t = {base.model.system.l_t / 1e3:g} km folds at lambda = {lams[i_fold]:.3f} but "
+            "its high part could not be traced"
+        )
 
     def refine(i: int, sign: float) -> Equilibrium:
         res = minimize_scalar(
@@ -350,7 +361,7 @@ def equilibrium_at(model: TetherModel, lam: float) -> Equilibrium:
     base = trace_length(model)[-1]
     if lam == 0.0:
         return base
-    return trace_branch(base).at(lam)[0]
+    return trace_branch(base, until=lam).at(lam)[0]
 
 
 def equilibrium_grid(
@@ -369,3 +380,27 @@ def equilibrium_grid(
                 row.append(None)
         grid[float(length)] = (branch, row)
     return grid
+
+
+def trim_attitude(x: NDArray[np.float64], u: NDArray[np.float64], p: NDArray[np.float64]) -> float:
+    """The probe attitude theta_p (rad) near ``x``'s at which the probe is in pitch balance,
+    ``thetaddot_p = 0``, all other states and the input ``u`` held; ``p`` is a packed parameter vector.
+
+    Raises :class:`EquilibriumError` if there is no such attitude within 60 degrees of ``x``'s.
+    """
+    y = np.array(x, dtype=np.float64)
+    out = np.empty(N_STATE)
+
+    def pitch_acceleration(theta_p: float) -> float:
+        y[THETA_P] = theta_p
+        core.derivatives(y, u, p, out)
+        return float(out[THETA_P_DOT])
+
+    start = float(x[THETA_P])
+    try:
+        theta = float(newton(pitch_acceleration, start, tol=1e-12, maxiter=100))
+    except RuntimeError as err:
+        raise EquilibriumError(f"no pitch balance near theta_p = {np.degrees(start):.1f} deg ({err})") from err
+    if not np.isfinite(theta) or abs(theta - start) > np.radians(60.0):
+        raise EquilibriumError(f"no pitch balance within 60 deg of theta_p = {np.degrees(start):.1f} deg")
+    return theta

@@ -21,11 +21,24 @@ import control
 import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
+from scipy.signal import place_poles
 
 from tether_env.analysis.linearize import LinearModel
 from tether_env.physics.model import simulate_ivp
-from tether_env.physics.params import TetherModel
-from tether_env.physics.state import LAMBDA, N_LINEAR_STATE, N_STATE, PHI, PHI_DOT, R
+from tether_env.physics.params import TetherModel, check_range
+from tether_env.physics.state import (
+    LAMBDA,
+    N_LINEAR_STATE,
+    N_STATE,
+    PHI,
+    PHI_DOT,
+    R_DOT,
+    THETA_P,
+    THETA_P_DOT,
+    THETA_T,
+    THETA_T_DOT,
+    R,
+)
 
 PAPER_Q = (1e8, 1e-1, 10.0, 1.0, 1.0, 1.0, 1.0)
 PAPER_R = 10.0
@@ -60,11 +73,125 @@ def design_lqr(lm: LinearModel, Q: Sequence[float] = PAPER_Q, R: float = PAPER_R
     Q = np.asarray(Q, dtype=float)
     if Q.shape != (N_LINEAR_STATE,) or np.any(Q < 0) or not np.all(np.isfinite(Q)):
         raise ValueError(f"Q must be 7 finite non-negative weights, got {Q.tolist()}")
-    if not (np.isfinite(R) and R > 0):
-        raise ValueError(f"R = {R!r} is outside the allowed range (0, inf)")
+    check_range("R", R, 0.0, low_open=True)
     K_n, _, poles = control.lqr(lm.A_n, lm.B_n[:, [LAMBDA]], np.diag(Q), np.array([[R]]))
     K_n = np.asarray(K_n).ravel()
     return LQRDesign(K=K_n / lm.S, K_n=K_n, closed_loop_eigenvalues=np.asarray(poles), linear_model=lm)
+
+
+def zoh(A: NDArray[np.float64], B: NDArray[np.float64], dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Zero-order-hold discretisation ``(Phi, Gamma)`` of ``(A, B)`` over ``dt`` seconds."""
+    n, m = B.shape
+    M = scipy.linalg.expm(np.block([[A, B], [np.zeros((m, n + m))]]) * dt)
+    return M[:n, :n], M[:n, n:]
+
+
+#: The state split of the two-time-scale design: the plate is fast, the rest slow.
+SLOW_STATES = (R, THETA_T, R_DOT, PHI_DOT, THETA_T_DOT)
+FAST_STATES = (THETA_P, THETA_P_DOT)
+
+
+@dataclass(frozen=True)
+class SampledDesign:
+    """The composite two-time-scale controller for a sampled loop (see :func:`design_two_time_scale`).
+
+    Attributes
+    ----------
+    K: (7,) the equivalent linear gain for the SI state deviation (no limits), ``delta_lambda = -K dx``.
+    control_period_s: the sampling period it was designed for, s.
+    closed_loop_eigenvalues: (7,) of the ZOH closed loop ``Phi - Gamma K`` on the linear model.
+    slow_poles: (5,) continuous poles of the slow design on the reduced model, 1/s.
+    K_slow: (5,) slow gain on the normalised slow states.
+    K_fast: (2,) plate gain on the normalised plate states' departure from quasi-static.
+    quasi_static: (2, 6) ``z_qs = quasi_static @ [x_slow, u_slow]``, the quasi-static plate states.
+    slow_limit: bound on the slow command ``|u_slow|``, which keeps authority for the plate loop.
+    """
+
+    K: NDArray[np.float64]
+    control_period_s: float
+    closed_loop_eigenvalues: NDArray[np.complex128]
+    slow_poles: NDArray[np.complex128]
+    K_slow: NDArray[np.float64]
+    K_fast: NDArray[np.float64]
+    quasi_static: NDArray[np.float64]
+    slow_limit: float
+    linear_model: LinearModel
+
+    def delta_lambda(self, dx: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The command ``lambda - lambda_eq`` for state deviations ``dx`` (..., 7), SI; not saturated."""
+        xn = np.asarray(dx, dtype=float) / self.linear_model.S
+        x_slow = xn[..., list(SLOW_STATES)]
+        u_slow = np.clip(-x_slow @ self.K_slow, -self.slow_limit, self.slow_limit)
+        z_qs = np.concatenate([x_slow, u_slow[..., None]], axis=-1) @ self.quasi_static.T
+        return u_slow - (xn[..., list(FAST_STATES)] - z_qs) @ self.K_fast
+
+
+def design_two_time_scale(
+    lm: LinearModel,
+    control_period_s: float,
+    Q_slow: Sequence[float] = tuple(PAPER_Q[i] for i in SLOW_STATES),
+    R_slow: float = PAPER_R,
+    plate_frequency: float = 2.0,
+    plate_damping: float = 0.5,
+    slow_limit: float = 0.5,
+) -> SampledDesign:
+    """A composite (two-time-scale) design for lambda sampled every ``control_period_s`` seconds.
+
+    The paper's continuous design damps the plate with a pole near -390 rad/s, which no practical sampling
+    rate can follow. Here the plate is treated as the fast subsystem of a singular perturbation:
+
+    * slow: with the plate quasi-static (``thetaddot_p = thetadot_p = 0``) the five slow states obey a
+      reduced model ``(A_0, B_0)``; an LQR with the paper's weights on those states (``Q_slow``, ``R_slow``,
+      normalised units) gives ``u_s = -K_s x_s``, bounded by ``slow_limit`` so that saturation of lambda
+      never takes away the plate loop's authority;
+    * fast: the plate's own ZOH model gets its poles placed at ``plate_frequency`` (rad/s) and
+      ``plate_damping``, acting on the plate's departure from its quasi-static attitude;
+    * composite: ``u = u_s - K_f (z - z_qs(x_s, u_s))`` (Kokotovic).
+
+    Parameters
+    ----------
+    lm: the linearisation (normalised units are used inside).
+    control_period_s: the sampling period, s.
+    Q_slow, R_slow: weights of the slow LQR, on (R_p, theta_t, Rdot_p, phidot, thetadot_t) normalised.
+    plate_frequency, plate_damping: the closed-loop plate poles, rad/s and -.
+    slow_limit: bound on the slow part of the command, in units of lambda.
+    """
+    check_range("control_period_s", control_period_s, 0.0, low_open=True)
+    check_range("plate_frequency", plate_frequency, 0.0, np.pi / control_period_s, low_open=True, high_open=True)
+    check_range("plate_damping", plate_damping, 0.0, 1.0, low_open=True, high_open=True)
+    check_range("R_slow", R_slow, 0.0, low_open=True)
+    check_range("slow_limit", slow_limit, 0.0, 2.0, low_open=True)
+    Q_slow = np.asarray(Q_slow, dtype=float)
+    if Q_slow.shape != (len(SLOW_STATES),) or np.any(Q_slow < 0) or not np.all(np.isfinite(Q_slow)):
+        raise ValueError(f"Q_slow must be {len(SLOW_STATES)} finite non-negative weights, got {Q_slow.tolist()}")
+    s, f = list(SLOW_STATES), list(FAST_STATES)
+    A, B = lm.A_n, lm.B_n[:, [LAMBDA]]
+    A11, A12, A21, A22 = A[np.ix_(s, s)], A[np.ix_(s, f)], A[np.ix_(f, s)], A[np.ix_(f, f)]
+    B1, B2 = B[s], B[f]
+    A22_inv = np.linalg.inv(A22)
+    A0 = A11 - A12 @ A22_inv @ A21
+    B0 = B1 - A12 @ A22_inv @ B2
+    K_s, _, slow_poles = control.lqr(A0, B0, np.diag(Q_slow), np.array([[R_slow]]))
+    K_s = np.asarray(K_s)
+    Phi_f, Gamma_f = zoh(A22, B2, control_period_s)
+    w, z = plate_frequency, plate_damping
+    poles = np.exp(np.roots([1.0, 2.0 * z * w, w * w]) * control_period_s)
+    K_f = place_poles(Phi_f, Gamma_f, poles).gain_matrix
+    K_n = np.zeros((1, N_LINEAR_STATE))
+    K_n[:, s] = K_s + K_f @ A22_inv @ (A21 - B2 @ K_s)
+    K_n[:, f] = K_f
+    Phi, Gamma = zoh(A, B, control_period_s)
+    return SampledDesign(
+        K=K_n.ravel() / lm.S,
+        control_period_s=float(control_period_s),
+        closed_loop_eigenvalues=np.linalg.eigvals(Phi - Gamma @ K_n),
+        slow_poles=np.asarray(slow_poles),
+        K_slow=K_s.ravel(),
+        K_fast=K_f.ravel(),
+        quasi_static=-A22_inv @ np.hstack([A21, B2]),
+        slow_limit=float(slow_limit),
+        linear_model=lm,
+    )
 
 
 @dataclass(frozen=True)

@@ -256,11 +256,22 @@ def _tether_drag(x, pos, vel, p):
 
 
 @njit(cache=True)
-def _probe_aero(x, vel, p, rho):
+def probe_air_velocity(x, p):
+    """Velocity of the probe c.m. relative to the co-rotating atmosphere, (radial, along-track) m/s."""
+    return x[R_DOT], x[R] * (x[PHI_DOT] - p[P_OMEGA_P])
+
+
+@njit(cache=True)
+def dynamic_pressure(x, p):
+    """Dynamic pressure at the probe, 1/2 rho |v_rel|^2, Pa."""
+    vx, vy = probe_air_velocity(x, p)
+    return 0.5 * density(x[R], x[PHI], p) * (vx * vx + vy * vy)
+
+
+@njit(cache=True)
+def _probe_aero(x, p, rho):
     """Sphere drag at P and plate normal force at C (N, LVLH)."""
-    om = p[P_OMEGA_P]
-    vx = vel[PT_P, 0]
-    vy = vel[PT_P, 1] - om * x[R]
+    vx, vy = probe_air_velocity(x, p)
     speed = np.sqrt(vx * vx + vy * vy)
     ks = 0.5 * p[P_C_DS] * p[P_A_S] * rho
     nx = np.cos(x[THETA_P])
@@ -324,7 +335,7 @@ def accelerations(x, u, p, qdd):
     tether_moment = 0.0 * x[R]
     if p[P_RHO0] > 0.0:
         rho = density(x[R], x[PHI], p)
-        sx, sy, plx, ply = _probe_aero(x, vel, p, rho)
+        sx, sy, plx, ply = _probe_aero(x, p, rho)
         force[PT_P, 0] += sx
         force[PT_P, 1] += sy
         force[PT_C, 0] += plx

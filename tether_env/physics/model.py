@@ -162,10 +162,16 @@ def simulate_ivp(
 
 def point_positions(model: TetherModel, x: ArrayLike, lam: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Positions (6, 2) in m, LVLH, of the points P, C, A, G1, G2, O (see :mod:`core`) and their masses (6,)."""
+    return packed_point_positions(_as_state(x), float(lam), pack_params(model))
+
+
+def packed_point_positions(
+    x: NDArray[np.float64], lam: float, p: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`point_positions` for an already packed parameter vector (no checks: for inner loops)."""
     pos = np.empty((core.N_POINTS, 2))
     vel = np.empty((core.N_POINTS, 2))
     V = np.empty((core.N_POINTS, 2, core.N_DOF))
     arest = np.empty((core.N_POINTS, 2))
-    p = pack_params(model)
-    core.kinematics(_as_state(x), float(lam), p, pos, vel, V, arest)
+    core.kinematics(x, lam, p, pos, vel, V, arest)
     return pos, core.point_masses(p)

@@ -1,0 +1,93 @@
+"""The reference policy: an LQR built from the environment's own equilibrium and linearisation.
+
+How it is designed for the environment's control period (0.5 s by default): the paper's continuous LQR
+(Sec. VII) damps the plate with a closed-loop pole near -390 rad/s and is unstable once sampled, so this
+agent uses the two-time-scale design of :func:`tether_env.analysis.lqr.design_two_time_scale`: the paper's
+normalisation, its weights on the five slow states and its R = 10 for a slow LQR on the model with the plate
+quasi-static, plus a discrete pole placement for the plate itself on its ZOH model, composed into one law.
+Two limits keep the sampled loop inside the envelope where the linear design holds: the slow part of the
+command is bounded (``slow_limit``), so saturation never takes away the plate loop's authority, and the
+command moves at most ``slew_per_s`` per second from the previous lambda (read from the observation, so the
+policy stays stateless): a step in lambda moves the tether's attachment point at once and can slacken the
+tether for an instant.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+
+from tether_env.analysis.linearize import linearize
+from tether_env.analysis.lqr import PAPER_Q, PAPER_R, SLOW_STATES, SampledDesign, design_two_time_scale
+from tether_env.envs.atmotether import N_OBS, AtmoTetherEnv
+from tether_env.physics.params import check_range
+
+PREVIOUS_ACTION = N_OBS - 1  # observation index of the lambda applied at the previous step
+
+
+class LQRAgent:
+    """LQR reference agent with the Stable-Baselines3 predictor interface.
+
+    Parameters
+    ----------
+    env: an ``AtmoTether-v0`` environment (wrapped or not); its equilibrium, linearisation and control
+        period define the design.
+    Q_slow, R_slow: slow-LQR weights on (R_p, theta_t, Rdot_p, phidot, thetadot_t), normalised units
+        (default: the paper's Eq. 16 on those states).
+    plate_frequency, plate_damping: the closed-loop plate poles, rad/s and -.
+    slow_limit: bound on the slow part of the command, units of lambda.
+    slew_per_s: largest change of lambda per second.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        Q_slow: Sequence[float] = tuple(PAPER_Q[i] for i in SLOW_STATES),
+        R_slow: float = PAPER_R,
+        plate_frequency: float = 2.0,
+        plate_damping: float = 0.5,
+        slow_limit: float = 0.5,
+        slew_per_s: float = 0.1,
+    ) -> None:
+        base = env.unwrapped
+        if not isinstance(base, AtmoTetherEnv):
+            raise ValueError(f"LQRAgent needs an AtmoTether-v0 environment, got {type(base).__name__}")
+        check_range("slew_per_s", slew_per_s, 0.0, low_open=True)
+        self.equilibrium = base.equilibrium
+        self.control_period_s = base.control_period_s
+        self.design: SampledDesign = design_two_time_scale(
+            linearize(base.equilibrium),
+            base.control_period_s,
+            Q_slow=Q_slow,
+            R_slow=R_slow,
+            plate_frequency=plate_frequency,
+            plate_damping=plate_damping,
+            slow_limit=slow_limit,
+        )
+        self.max_step = slew_per_s * base.control_period_s
+        self.observation_space = env.observation_space
+        self.action_space = env.action_space
+
+    def act(self, observation: NDArray) -> NDArray[np.float32]:
+        """Actions (..., 1) for observations (..., 10)."""
+        obs = np.asarray(observation, dtype=np.float64)
+        if obs.shape[-1] != N_OBS:
+            raise ValueError(f"observation must have {N_OBS} entries in its last axis, got shape {obs.shape}")
+        lam = self.equilibrium.lam + self.design.delta_lambda(AtmoTetherEnv.state_deviation(obs))
+        previous = obs[..., PREVIOUS_ACTION]
+        lam = np.clip(lam, previous - self.max_step, previous + self.max_step)
+        return np.clip(lam, -1.0, 1.0)[..., None].astype(np.float32)
+
+    def predict(
+        self,
+        observation: NDArray,
+        state: tuple[NDArray, ...] | None = None,
+        episode_start: NDArray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], tuple[NDArray, ...] | None]:
+        """Stable-Baselines3's ``predict``: the action for one observation (10,) or a batch (n, 10). The
+        policy is deterministic and stateless, so ``state`` is returned unchanged."""
+        return self.act(observation), state

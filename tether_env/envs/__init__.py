@@ -1,0 +1,1 @@
+"""Gymnasium environments: :mod:`.atmotether` (``AtmoTether-v0``) and its renderer."""

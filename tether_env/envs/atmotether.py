@@ -1,0 +1,429 @@
+"""AtmoTether-v0: hold a tethered probe's altitude in the Martian atmosphere with its attachment point.
+
+## Description
+
+A probe hangs 300 km below an orbiter on a rigid tether (Biswell & Puig-Suari 1999). Moving the tether's
+attachment point along the probe (``lambda``) pitches its lifting plate and so moves it up or down. The
+equilibrium at ``lambda = 0.5`` is unstable (a slow radial mode and a fast, lightly damped plate mode), and
+a 25% diurnal density bulge pushes the probe around once per orbit. The agent commands ``lambda``; the
+orbiter's thrust is held at its equilibrium value, as in the paper's controlled case. The physics is
+:mod:`tether_env.physics` (the environment composes it, it does not compute any).
+
+## Action space
+
+``Box(-1, 1, (1,), float32)``: the commanded attachment point lambda. Values outside [-1, 1] are saturated
+like the paper's actuator; NaN or infinite actions raise ``ValueError``. With ``action_rate_limit_per_s``
+set, lambda moves towards the command at that rate at most (off by default).
+
+## Observation space
+
+``Box(float32)`` with 10 entries, each finite-bounded; state entries are the deviation from the
+equilibrium divided by a scale (the paper's normalised state, lengths / R_p, velocities / (R_p phidot),
+rates / phidot, rescaled to order one) and clipped to +/-10:
+
+| idx | observation                              | scale (SI)       | bounds  |
+|-----|------------------------------------------|------------------|---------|
+| 0   | probe radius error R_p - R_eq            | 10 km            | +/-10   |
+| 1   | tether angle error theta_t - theta_t,eq  | 0.05 rad         | +/-10   |
+| 2   | probe attitude error theta_p - theta_p,eq | 0.3 rad         | +/-10   |
+| 3   | radial velocity Rdot_p                   | 50 m/s           | +/-10   |
+| 4   | orbital rate error phidot - phidot_eq    | 4e-6 rad/s       | +/-10   |
+| 5   | tether rate thetadot_t                   | 1e-4 rad/s       | +/-10   |
+| 6   | probe pitch rate thetadot_p              | 0.5 rad/s        | +/-10   |
+| 7   | sin(phi - phi_b), bulge phase            | -                | +/-1    |
+| 8   | cos(phi - phi_b), bulge phase            | -                | +/-1    |
+| 9   | lambda applied at the previous step      | -                | +/-1    |
+
+## Rewards
+
+Each step: ``exp(-(dh / 1 km)^2 / 2) - 0.1 (lambda - lambda_eq)^2``, altitude first (as the paper's Q,
+which weights the normalised radius 1e8 times more than anything else) with a small cost on the control.
+It lies in [-0.225, 1], so surviving longer never costs, and a controller with smaller altitude errors and
+less control effort earns more: the evaluation's altitude metrics and the return rank alike.
+
+## Starting state
+
+The equilibrium (300 km tether, lambda = 0.5, thrust held) plus a probe altitude offset drawn uniformly in
+``+/-altitude_offset_km`` (the whole rigid system moves with the probe, as in the paper's Fig. 10), with
+the plate trimmed to pitch balance at the displaced altitude (without the trim, a deep offset slackens the
+tether within a second whatever the controller does), then attitude perturbations uniform in
+``+/-attitude_perturbation_rad`` on theta_t and theta_p and a pitch rate
+uniform in ``+/-pitch_rate_perturbation_rad_s``. The bulge apex longitude is uniform in [0, 2 pi) unless
+fixed. All randomness comes from ``self.np_random``.
+
+## Episode end
+
+Terminated (``info["termination"]`` names the reason): ``"altitude_error"`` when |dh| exceeds
+``max_altitude_error_km`` (40 km: the probe has left the band where the equilibrium's aerodynamics hold),
+``"slack_tether"`` when the tension at the probe is zero or negative, ``"flipped_probe"`` when
+|theta_p| > 90 deg, ``"non_finite"`` if the state is no longer finite. Truncated at
+``episode_duration_s``.
+
+## Timing: why 0.5 s and 10 substeps, and why 1500 s
+
+The plate mode has a 2.8 s period (2.2 rad/s): a 0.5 s control period gives 5.6 samples per period, enough
+for a sampled loop to damp it (the reference LQR places the plate poles at 2 rad/s), while keeping episodes
+short. RK4 substeps of 0.05 s (10 per period) keep the integration error far below the physics (energy
+drift 1e-11 per orbit in vacuum). The reference LQR settles a +10 km offset to within 1 km in about 500 s,
+so a 1500 s episode (3000 steps) holds the settled probe for twice as long as the recovery takes.
+
+## Arguments
+
+``gym.make("AtmoTether-v0", **kwargs)``; every keyword is validated (unknown keys and bad values raise an
+error naming them):
+
+| keyword                         | default | meaning                                                       |
+|---------------------------------|---------|---------------------------------------------------------------|
+| render_mode                     | None    | "human" or "rgb_array"                                        |
+| scenario                        | None    | "paper-fig10" (+10 km, no bulge), "paper-fig11" (+10 km, 25%) |
+| tether_length_km                | 300     | tether length, [180, 400]                                     |
+| lambda_eq                       | 0.5     | equilibrium attachment point, (-1, 1)                         |
+| bulge_amplitude                 | 0.25    | diurnal bulge eps, [0, 0.9]                                   |
+| bulge_apex_longitude_rad        | None    | fixed apex longitude; None: random each reset                 |
+| altitude_offset_km              | 10      | initial offsets drawn in +/- this, [0, 30]                    |
+| attitude_perturbation_rad       | 0.01    | initial theta_t, theta_p perturbations, [0, 0.2]              |
+| pitch_rate_perturbation_rad_s   | 0.01    | initial thetadot_p perturbation, [0, 0.5]                     |
+| control_period_s                | 0.5     | time per step, (0, 5]                                         |
+| substeps                        | 10      | RK4 substeps per step, [1, 1000]                              |
+| episode_duration_s              | 1500    | time limit, > control period                                  |
+| max_altitude_error_km           | 40      | termination bound, (0, 60]                                    |
+| action_rate_limit_per_s         | None    | lambda slew limit, > 0                                        |
+| plant_overrides                 | None    | model fields that differ in the simulated plant only, e.g.    |
+|                                 |         | {"r_cp": 4.0, "I_p": 420.0, "density_scale": 1.3}             |
+
+A scenario fixes the initial state (exactly +10 km, no other perturbation, phi = phi_b = 0) and the bulge,
+so it cannot be combined with the keywords that set those.
+
+## Reset options
+
+``reset(seed=..., options={...})`` accepts ``altitude_offset_km`` (an exact offset), ``bulge_amplitude``,
+``bulge_apex_longitude_rad`` and ``plant_overrides``, each for that episode only; the evaluation harness uses
+them to pair episodes across agents.
+
+## Info
+
+``time_s``, ``altitude_km``, ``altitude_error_km``, ``lambda_applied``, ``tension_N``,
+``dynamic_pressure_Pa``, ``bulge_amplitude``, and ``termination`` when the episode terminated.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from tether_env.analysis.equilibrium import Equilibrium, equilibrium_at, trim_attitude
+from tether_env.physics import core
+from tether_env.physics.model import pack_params, packed_point_positions
+from tether_env.physics.params import TetherModel, check_range
+from tether_env.physics.state import N_LINEAR_STATE, N_STATE, PHI, THETA_P, THETA_P_DOT, THETA_T, R
+
+SCENARIOS = {
+    "paper-fig10": {"altitude_offset_km": 10.0, "bulge_amplitude": 0.0},
+    "paper-fig11": {"altitude_offset_km": 10.0, "bulge_amplitude": 0.25},
+}
+
+#: Scales (SI) that bring the 7 state deviations to order one; see the observation table.
+OBSERVATION_SCALE = np.array([10e3, 0.05, 0.3, 50.0, 4e-6, 1e-4, 0.5])
+_STATE_BOUND = 10.0
+N_OBS = N_LINEAR_STATE + 3
+
+_ALTITUDE_SCALE_KM = 1.0
+LAMBDA_COST = 0.1
+
+_RESET_OPTIONS = ("altitude_offset_km", "bulge_amplitude", "bulge_apex_longitude_rad", "plant_overrides")
+
+
+@dataclass(frozen=True)
+class AtmoTetherConfig:
+    """The validated keywords of :class:`AtmoTetherEnv` (see its docstring for meanings and ranges)."""
+
+    scenario: str | None = None
+    tether_length_km: float = 300.0
+    lambda_eq: float = 0.5
+    bulge_amplitude: float | None = None
+    bulge_apex_longitude_rad: float | None = None
+    altitude_offset_km: float | None = None
+    attitude_perturbation_rad: float | None = None
+    pitch_rate_perturbation_rad_s: float | None = None
+    control_period_s: float = 0.5
+    substeps: int = 10
+    episode_duration_s: float = 1500.0
+    max_altitude_error_km: float = 40.0
+    action_rate_limit_per_s: float | None = None
+    plant_overrides: dict[str, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.scenario is not None:
+            if self.scenario not in SCENARIOS:
+                raise ValueError(f"scenario = {self.scenario!r} is not one of {sorted(SCENARIOS)} or None")
+            fixed = (
+                "bulge_amplitude",
+                "bulge_apex_longitude_rad",
+                "altitude_offset_km",
+                "attitude_perturbation_rad",
+                "pitch_rate_perturbation_rad_s",
+            )
+            clash = [name for name in fixed if getattr(self, name) is not None]
+            if clash:
+                raise ValueError(f"scenario = {self.scenario!r} fixes {clash}; do not pass them with it")
+        check_range("tether_length_km", self.tether_length_km, 180.0, 400.0)
+        check_range("lambda_eq", self.lambda_eq, -1.0, 1.0, low_open=True, high_open=True)
+        for name, high in (
+            ("bulge_amplitude", 0.9),
+            ("altitude_offset_km", 30.0),
+            ("attitude_perturbation_rad", 0.2),
+            ("pitch_rate_perturbation_rad_s", 0.5),
+        ):
+            if getattr(self, name) is not None:
+                check_range(name, getattr(self, name), 0.0, high)
+        if self.bulge_apex_longitude_rad is not None:
+            check_range("bulge_apex_longitude_rad", self.bulge_apex_longitude_rad)
+        check_range("control_period_s", self.control_period_s, 0.0, 5.0, low_open=True)
+        if not isinstance(self.substeps, (int, np.integer)) or isinstance(self.substeps, bool):
+            raise ValueError(f"substeps = {self.substeps!r} must be an integer in [1, 1000]")
+        check_range("substeps", self.substeps, 1, 1000)
+        check_range("episode_duration_s", self.episode_duration_s, self.control_period_s, 1e6, low_open=True)
+        check_range("max_altitude_error_km", self.max_altitude_error_km, 0.0, 60.0, low_open=True)
+        if self.action_rate_limit_per_s is not None:
+            check_range("action_rate_limit_per_s", self.action_rate_limit_per_s, 0.0, low_open=True)
+        if self.plant_overrides is not None:
+            _check_overrides(self.plant_overrides)
+
+    @classmethod
+    def from_kwargs(cls, **kwargs: Any) -> AtmoTetherConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - known)
+        if unknown:
+            raise TypeError(f"AtmoTether-v0 got unknown keyword(s) {unknown}; known: {sorted(known)}")
+        return cls(**kwargs)
+
+    def resolved(self, name: str) -> float:
+        """An initial-state or bulge setting: the scenario's, the user's, or the default."""
+        if self.scenario is not None:
+            return {**_SCENARIO_DEFAULTS, **SCENARIOS[self.scenario]}[name]
+        value = getattr(self, name)
+        return _DEFAULTS[name] if value is None else value
+
+
+_DEFAULTS = {
+    "bulge_amplitude": 0.25,
+    "altitude_offset_km": 10.0,
+    "attitude_perturbation_rad": 0.01,
+    "pitch_rate_perturbation_rad_s": 0.01,
+}
+_SCENARIO_DEFAULTS = {"attitude_perturbation_rad": 0.0, "pitch_rate_perturbation_rad_s": 0.0}
+
+
+def _check_overrides(overrides: Any) -> None:
+    if not isinstance(overrides, dict):
+        raise ValueError(f"plant_overrides = {overrides!r} must be a dict of model parameters")
+    TetherModel().replace(**overrides)  # raises naming an unknown key or a bad value
+
+
+class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
+    """The AtmoTether-v0 environment; the module docstring documents spaces, reward, termination and
+    keywords."""
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode = {render_mode!r} is not one of {self.metadata['render_modes']} or None")
+        self.render_mode = render_mode
+        self.config = AtmoTetherConfig.from_kwargs(**kwargs)
+        c = self.config
+        self.model = TetherModel().replace(l_t=c.tether_length_km * 1e3)
+        self.equilibrium: Equilibrium = equilibrium_at(self.model, c.lambda_eq)
+        self.control_period_s = float(c.control_period_s)
+        self.max_steps = math.ceil(c.episode_duration_s / c.control_period_s - 1e-9)
+        self._dt_sub = c.control_period_s / c.substeps
+
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        high = np.concatenate([np.full(N_LINEAR_STATE, _STATE_BOUND), np.ones(3)]).astype(np.float32)
+        self.observation_space = spaces.Box(-high, high, dtype=np.float32)
+
+        self._x = self.equilibrium.x.copy()
+        self._lam = self.equilibrium.lam
+        self._bulge = (0.0, 0.0)
+        self._plant_p = pack_params(self.model)
+        self._tension = 0.0
+        self._steps = 0
+        self._history: list[tuple[float, float]] = []
+        self._renderer = None
+
+    # ------------------------------------------------------------------ observation and decoding
+
+    def observation(self) -> NDArray[np.float32]:
+        """The observation of the current state (see the table)."""
+        dx = (self._x[:N_LINEAR_STATE] - self.equilibrium.x[:N_LINEAR_STATE]) / OBSERVATION_SCALE
+        phase = self._x[PHI] - self._bulge[1]
+        obs = np.concatenate([np.clip(dx, -_STATE_BOUND, _STATE_BOUND), [math.sin(phase), math.cos(phase), self._lam]])
+        return obs.astype(np.float32)
+
+    @staticmethod
+    def state_deviation(obs: NDArray) -> NDArray[np.float64]:
+        """The SI state deviation (..., 7) that observations (..., 10) encode (exact inside the clip bounds)."""
+        return np.asarray(obs, dtype=np.float64)[..., :N_LINEAR_STATE] * OBSERVATION_SCALE
+
+    # ------------------------------------------------------------------ Gymnasium API
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = sorted(set(options) - set(_RESET_OPTIONS))
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; known: {list(_RESET_OPTIONS)}")
+        c, rng, eq = self.config, self.np_random, self.equilibrium
+        scenario = c.scenario is not None
+
+        offset_max = c.resolved("altitude_offset_km")
+        offset = offset_max if scenario else rng.uniform(-offset_max, offset_max)
+        att = c.resolved("attitude_perturbation_rad")
+        d_tt, d_tp = rng.uniform(-att, att, size=2)
+        d_rate = rng.uniform(-1.0, 1.0) * c.resolved("pitch_rate_perturbation_rad_s")
+        apex = 0.0 if scenario else rng.uniform(0.0, 2.0 * math.pi)
+        if c.bulge_apex_longitude_rad is not None:
+            apex = c.bulge_apex_longitude_rad
+        amplitude = c.resolved("bulge_amplitude")
+        overrides = c.plant_overrides or {}
+
+        if "altitude_offset_km" in options:
+            offset = options["altitude_offset_km"]
+            check_range("altitude_offset_km", offset, -30.0, 30.0)
+        if "bulge_amplitude" in options:
+            amplitude = options["bulge_amplitude"]
+            check_range("bulge_amplitude", amplitude, 0.0, 0.9)
+        if "bulge_apex_longitude_rad" in options:
+            apex = options["bulge_apex_longitude_rad"]
+            check_range("bulge_apex_longitude_rad", apex)
+        if "plant_overrides" in options:
+            _check_overrides(options["plant_overrides"])
+            overrides = {**overrides, **options["plant_overrides"]}
+
+        plant = self.model.replace(**overrides, bulge_amplitude=float(amplitude), bulge_apex_longitude_rad=float(apex))
+        self._plant_p = pack_params(plant)
+        self._bulge = (float(amplitude), float(apex))
+        x = eq.x.copy()
+        x[R] += 1e3 * float(offset)
+        if not scenario:
+            # Trim the plate for the displaced altitude: a probe that drifted off its equilibrium altitude
+            # would have pitched to balance there. (The paper's Fig. 10 scenario moves the altitude alone.)
+            x[THETA_P] = trim_attitude(x, self._input(eq.lam), self._plant_p)
+        x[THETA_T] += d_tt
+        x[THETA_P] += d_tp
+        x[THETA_P_DOT] += d_rate
+        self._x = x
+        self._lam = eq.lam
+        self._steps = 0
+        self._tension = float(core.derivatives(x, self._input(self._lam), self._plant_p, np.empty(N_STATE)))
+        self._history = [(0.0, self._altitude_error_km())]
+        if self.render_mode == "human":
+            self.render()
+        return self.observation(), self._info()
+
+    def step(self, action: NDArray) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (1,):
+            raise ValueError(f"action must hold one value (lambda), got shape {np.shape(action)}")
+        if not np.isfinite(a[0]):
+            raise ValueError(f"action = {a[0]!r} must be finite (a commanded lambda in [-1, 1])")
+        lam = float(np.clip(a[0], -1.0, 1.0))
+        rate = self.config.action_rate_limit_per_s
+        if rate is not None:
+            step = rate * self.control_period_s
+            lam = float(np.clip(lam, self._lam - step, self._lam + step))
+        self._lam = lam
+
+        out = np.empty(N_STATE)
+        self._tension = float(
+            core.rk4(self._x, self._input(lam), self._plant_p, self._dt_sub, self.config.substeps, out)
+        )
+        self._x = out
+        self._steps += 1
+        self._history.append((self._steps * self.control_period_s, self._altitude_error_km()))
+
+        reason = self._termination()
+        terminated = reason is not None
+        truncated = not terminated and self._steps >= self.max_steps
+        dh = self._altitude_error_km() if reason != "non_finite" else math.inf
+        reward = math.exp(-0.5 * (dh / _ALTITUDE_SCALE_KM) ** 2) - LAMBDA_COST * (lam - self.equilibrium.lam) ** 2
+        info = self._info()
+        if terminated:
+            info["termination"] = reason
+        if self.render_mode == "human":
+            self.render()
+        return self.observation(), float(reward), terminated, truncated, info
+
+    def render(self) -> NDArray[np.uint8] | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        if self._renderer is None:
+            from tether_env.envs.rendering import TetherRenderer
+
+            self._renderer = TetherRenderer(human=self.render_mode == "human", fps=self.metadata["render_fps"])
+        frame = self._renderer.draw(self._render_view())
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------ internals
+
+    def _input(self, lam: float) -> NDArray[np.float64]:
+        return np.array([lam, self.equilibrium.u[1], self.equilibrium.u[2]])
+
+    def _altitude_error_km(self) -> float:
+        return (self._x[R] - self.equilibrium.x[R]) / 1e3
+
+    def _termination(self) -> str | None:
+        if not np.all(np.isfinite(self._x)) or not math.isfinite(self._tension):
+            return "non_finite"
+        if abs(self._altitude_error_km()) > self.config.max_altitude_error_km:
+            return "altitude_error"
+        if self._tension <= 0.0:
+            return "slack_tether"
+        if abs(self._x[THETA_P]) > math.pi / 2:
+            return "flipped_probe"
+        return None
+
+    def _info(self) -> dict[str, Any]:
+        finite = bool(np.all(np.isfinite(self._x)))
+        return {
+            "time_s": self._steps * self.control_period_s,
+            "altitude_km": (self._x[R] - self.model.mars.R_planet) / 1e3,
+            "altitude_error_km": self._altitude_error_km(),
+            "lambda_applied": self._lam,
+            "tension_N": self._tension,
+            "dynamic_pressure_Pa": float(core.dynamic_pressure(self._x, self._plant_p)) if finite else math.nan,
+            "bulge_amplitude": self._bulge[0],
+        }
+
+    def _render_view(self) -> dict[str, Any]:
+        pos, _ = packed_point_positions(self._x, self._lam, self._plant_p)
+        return {
+            "positions_m": pos,
+            "theta_p": float(self._x[THETA_P]),
+            "R_planet_m": self.model.mars.R_planet,
+            "H_m": self.model.mars.H,
+            "r_ref_m": self.model.mars.r_ref,
+            "history": list(self._history),
+            "time_s": self._steps * self.control_period_s,
+            "lambda": self._lam,
+            "tension_N": self._tension,
+            "altitude_error_km": self._altitude_error_km(),
+            "max_altitude_error_km": self.config.max_altitude_error_km,
+        }
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_renderer"] = None  # matplotlib figures do not pickle; a new one is made on demand
+        return state
