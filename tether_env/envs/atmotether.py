@@ -102,8 +102,9 @@ them to pair episodes across agents.
 
 ## Info
 
-``time_s``, ``altitude_km``, ``altitude_error_km``, ``lambda_applied``, ``tension_N``,
-``dynamic_pressure_Pa``, ``bulge_amplitude``, and ``termination`` when the episode terminated.
+``time_s``, ``altitude_km``, ``altitude_error_km``, ``lambda_applied``, ``tension_N``, ``theta_t_rad``,
+``theta_p_rad``, ``dynamic_pressure_Pa``, ``bulge_amplitude``, and ``termination`` when the episode
+terminated.
 """
 
 from __future__ import annotations
@@ -403,6 +404,8 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             "altitude_error_km": self._altitude_error_km(),
             "lambda_applied": self._lam,
             "tension_N": self._tension,
+            "theta_t_rad": float(self._x[THETA_T]),
+            "theta_p_rad": float(self._x[THETA_P]),
             "dynamic_pressure_Pa": float(core.dynamic_pressure(self._x, self._plant_p)) if finite else math.nan,
             "bulge_amplitude": self._bulge[0],
         }
