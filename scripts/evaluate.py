@@ -141,11 +141,23 @@ def _fmt(value: Any) -> str:
     return str(value)
 
 
-def _markdown(results: dict[str, dict[str, dict[str, Any]]], command: str) -> str:
+def _markdown(results: dict[str, dict[str, dict[str, Any]]], episodes: list[dict[str, Any]], command: str) -> str:
     lines = ["# AtmoTether-v0 evaluation", "", f"`{command}`", ""]
     for suite, per_agent in results.items():
-        lines += [f"## {suite}", "", "| metric | " + " | ".join(per_agent) + " |", "|---|" + "---|" * len(per_agent)]
-        first = next(iter(per_agent.values()))
+        lines += [f"## {suite}", ""]
+        if suite == "paper":
+            lines += [
+                "| scenario | agent | return | settling time (s) | max error (km) | RMS error (km) | termination |",
+                "|---|---|---|---|---|---|---|",
+            ]
+            for e in (e for e in episodes if e["suite"] == "paper"):
+                lines.append(
+                    f"| paper-fig{10 + e['episode']} | {e['agent']} | {_fmt(e['return'])} | "
+                    f"{_fmt(e['settling_time_s'])} | {_fmt(e['max_altitude_error_km'])} | "
+                    f"{_fmt(e['rms_altitude_error_km'])} | {e['termination'] or 'none'} |"
+                )
+            lines.append("")
+        lines += ["| metric | " + " | ".join(per_agent) + " |", "|---|" + "---|" * len(per_agent)]
         lines.append(f"| episodes | {' | '.join(str(m['n_episodes']) for m in per_agent.values())} |")
         for metric in METRICS:
             cells = []
@@ -156,9 +168,7 @@ def _markdown(results: dict[str, dict[str, dict[str, Any]]], command: str) -> st
                     cell += f" [{_fmt(lo)}, {_fmt(hi)}]"
                 cells.append(cell)
             lines.append(f"| {metric} | {' | '.join(cells)} |")
-        if "paired_return_difference_vs_lqr" in first or any(
-            "paired_return_difference_vs_lqr" in m for m in per_agent.values()
-        ):
+        if any("paired_return_difference_vs_lqr" in m for m in per_agent.values()):
             cells = []
             for m in per_agent.values():
                 d = m.get("paired_return_difference_vs_lqr")
@@ -249,7 +259,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         writer = csv.DictWriter(fh, fieldnames=EPISODE_COLUMNS, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(episodes)
-    (out / "results.md").write_text(_markdown(results, command))
+    (out / "results.md").write_text(_markdown(results, episodes, command))
     figures = []
     if "paper" in suites:
         figures = _plot_paper([e for e in episodes if e["suite"] == "paper"], out)
