@@ -19,11 +19,8 @@ import json
 import logging
 import multiprocessing
 import os
-import platform
-import subprocess
 import sys
 import time
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +34,7 @@ import matplotlib.pyplot as plt
 
 from agents import AGENTS, make_agent
 from agents.evaluation import SUITES, EpisodeSpec, aggregate, paired_difference, run_episode, suite_episodes
+from scripts.provenance import git_commit, package_versions
 from tether_env import ENV_ID
 
 log = logging.getLogger("evaluate")
@@ -183,23 +181,6 @@ def _markdown(results: dict[str, dict[str, dict[str, Any]]], episodes: list[dict
     return "\n".join(lines) + "\n"
 
 
-def _versions() -> dict[str, str]:
-    out = {"python": platform.python_version()}
-    for pkg in ("atmotether", "numpy", "scipy", "gymnasium", "stable-baselines3", "torch", "numba", "control"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            out[pkg] = "not installed"
-    return out
-
-
-def _git_commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--agents", default="lqr", help=f"comma-separated, from {','.join(AGENTS)}")
@@ -275,8 +256,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "workers": args.workers,
         "episodes_per_random_suite": args.episodes,
         "elapsed_s": elapsed,
-        "git_commit": _git_commit(),
-        "versions": _versions(),
+        "git_commit": git_commit(),
+        "versions": package_versions(),
         "figures": figures,
     }
     (out / "run.json").write_text(json.dumps(run, indent=1))

@@ -17,7 +17,6 @@ import csv
 import json
 import logging
 import math
-import subprocess
 import time
 from pathlib import Path
 
@@ -28,6 +27,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from tqdm import tqdm
 
+from scripts.provenance import git_commit, package_versions
 from tether_env.analysis.calibration import PAPER_PLATE_EIGENVALUE, calibrate_probe
 from tether_env.analysis.equilibrium import Branch, Equilibrium, equilibrium_at, equilibrium_grid
 from tether_env.analysis.linearize import LinearModel, linearize
@@ -83,12 +83,15 @@ def _pairs(values: np.ndarray) -> list[list[float]]:
     return [[float(v.real), float(v.imag)] for v in values]
 
 
-def _git_commit() -> str:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True)
-        return out.stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+def _equilibrium_summary(eq: Equilibrium) -> dict:
+    return {
+        "altitude_km": eq.altitude_m / 1e3,
+        "thrust_radial_N": float(eq.u[1]),
+        "thrust_along_N": float(eq.u[2]),
+        "orbital_rate_rad_s": eq.orbital_rate,
+        "theta_t_rad": float(eq.x[THETA_T]),
+        "theta_p_rad": float(eq.x[THETA_P]),
+    }
 
 
 def _equilibrium_row(length_km: float, lam: float, found: tuple[Equilibrium, str] | None) -> dict:
@@ -103,12 +106,7 @@ def _equilibrium_row(length_km: float, lam: float, found: tuple[Equilibrium, str
         "lambda": lam,
         "converged": True,
         "branch": branch,
-        "altitude_km": eq.altitude_m / 1e3,
-        "thrust_radial_N": float(eq.u[1]),
-        "thrust_along_N": float(eq.u[2]),
-        "orbital_rate_rad_s": eq.orbital_rate,
-        "theta_t_rad": float(eq.x[THETA_T]),
-        "theta_p_rad": float(eq.x[THETA_P]),
+        **_equilibrium_summary(eq),
         "eigenvalues": _pairs(ma.eigenvalues),
         "mode_labels": list(ma.labels),
         "controllable": {k: v["controllable"] for k, v in ctrb.items()},
@@ -545,7 +543,8 @@ def main(argv: list[str] | None = None) -> dict:
     report = {
         "meta": {
             "command": "python -m scripts.reproduce_paper --out " + str(out),
-            "git_commit": _git_commit(),
+            "git_commit": git_commit(),
+            "versions": package_versions(),
             "orbits": args.orbits,
             "model": {
                 "tether_drag": model.options.tether_drag,
@@ -562,12 +561,7 @@ def main(argv: list[str] | None = None) -> dict:
         "nominal": {
             "tether_length_km": NOMINAL_LENGTH_KM,
             "lambda": NOMINAL_LAMBDA,
-            "altitude_km": eq.altitude_m / 1e3,
-            "thrust_radial_N": float(eq.u[1]),
-            "thrust_along_N": float(eq.u[2]),
-            "orbital_rate_rad_s": eq.orbital_rate,
-            "theta_t_rad": float(eq.x[THETA_T]),
-            "theta_p_rad": float(eq.x[THETA_P]),
+            **_equilibrium_summary(eq),
             "modes": modes_nominal,
             "A_SI": lm.A.tolist(),
             "B_SI": lm.B.tolist(),
