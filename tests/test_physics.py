@@ -92,7 +92,7 @@ def test_tension_satisfies_newton_on_the_tether_body(nominal):
     V, arest = np.empty((6, 2, 4)), np.empty((6, 2))
     core.kinematics(x, u[0], p, pos, vel, V, arest)
     mass = core.point_masses(p)
-    fx, fy, _ = core._tether_drag(x, pos, vel, p)
+    fx, fy, _ = core.tether_drag(x, pos, vel, p)
     lhs = np.zeros(2)
     rhs = np.array([fx + u[1] - tx, fy + u[2] - ty])
     for k in (core.PT_G1, core.PT_G2, core.PT_O):
@@ -158,7 +158,7 @@ def test_exact_tether_drag_matches_adaptive_quadrature(nominal):
         limit=400,
         epsrel=1e-12,
     )[0]
-    fx, fy, mz = core._tether_drag(x, pos, vel, p)
+    fx, fy, mz = core.tether_drag(x, pos, vel, p)
     assert [fx, fy] == pytest.approx(want, rel=1e-8)
     assert mz == pytest.approx(moment, rel=1e-8)
 
@@ -168,5 +168,5 @@ def test_paper_tether_drag_is_along_track(nominal):
     pos, vel = np.empty((6, 2)), np.empty((6, 2))
     V, arest = np.empty((6, 2, 4)), np.empty((6, 2))
     core.kinematics(nominal.x, nominal.lam, p, pos, vel, V, arest)
-    fx, fy, _ = core._tether_drag(nominal.x, pos, vel, p)
+    fx, fy, _ = core.tether_drag(nominal.x, pos, vel, p)
     assert fy < 0 and abs(fx) < 1e-2 * abs(fy)

@@ -119,10 +119,11 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from tether_env.analysis.equilibrium import Equilibrium, equilibrium_at, trim_attitude
+from tether_env.envs import kernels
 from tether_env.physics import core
 from tether_env.physics.model import pack_params, packed_point_positions
 from tether_env.physics.params import TetherModel, check_range
-from tether_env.physics.state import N_LINEAR_STATE, N_STATE, PHI, THETA_P, THETA_P_DOT, THETA_T, R
+from tether_env.physics.state import LAMBDA, N_LINEAR_STATE, N_STATE, THETA_P, THETA_P_DOT, THETA_T, R
 
 SCENARIOS = {
     "paper-fig10": {"altitude_offset_km": 10.0, "bulge_amplitude": 0.0},
@@ -131,11 +132,7 @@ SCENARIOS = {
 
 #: Scales (SI) that bring the 7 state deviations to order one; see the observation table.
 OBSERVATION_SCALE = np.array([10e3, 0.05, 0.3, 50.0, 4e-6, 1e-4, 0.5])
-_STATE_BOUND = 10.0
 N_OBS = N_LINEAR_STATE + 3
-
-_ALTITUDE_SCALE_KM = 1.0
-LAMBDA_COST = 0.1
 
 _RESET_OPTIONS = ("altitude_offset_km", "bulge_amplitude", "bulge_apex_longitude_rad", "plant_overrides")
 
@@ -227,60 +224,39 @@ def _check_overrides(overrides: Any) -> None:
     TetherModel().replace(**overrides)  # raises naming an unknown key or a bad value
 
 
-class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
-    """The AtmoTether-v0 environment; the module docstring documents spaces, reward, termination and
-    keywords."""
+class AtmoTetherTask:
+    """What an AtmoTether-v0 episode is, shared by the single environment and the vector environments:
+    the configuration, the model and its equilibrium, the spaces, how an episode starts and what ``info``
+    reports. The step itself is :mod:`tether_env.envs.kernels`.
+    """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
-
-    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode = {render_mode!r} is not one of {self.metadata['render_modes']} or None")
-        self.render_mode = render_mode
-        self.config = AtmoTetherConfig.from_kwargs(**kwargs)
-        c = self.config
-        self.model = TetherModel().replace(l_t=c.tether_length_km * 1e3)
-        self.equilibrium: Equilibrium = equilibrium_at(self.model, c.lambda_eq)
-        self.control_period_s = float(c.control_period_s)
-        self.max_steps = math.ceil(c.episode_duration_s / c.control_period_s - 1e-9)
-        self._dt_sub = c.control_period_s / c.substeps
-
+    def __init__(self, config: AtmoTetherConfig) -> None:
+        self.config = config
+        self.model = TetherModel().replace(l_t=config.tether_length_km * 1e3)
+        self.equilibrium: Equilibrium = equilibrium_at(self.model, config.lambda_eq)
+        self.control_period_s = float(config.control_period_s)
+        self.substeps = int(config.substeps)
+        self.substep_s = self.control_period_s / self.substeps
+        self.max_steps = math.ceil(config.episode_duration_s / config.control_period_s - 1e-9)
+        self.max_error_m = 1e3 * config.max_altitude_error_km
+        self.x_eq = self.equilibrium.x.copy()
+        self.lam_eq = float(self.equilibrium.lam)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        high = np.concatenate([np.full(N_LINEAR_STATE, _STATE_BOUND), np.ones(3)]).astype(np.float32)
+        high = np.concatenate([np.full(N_LINEAR_STATE, kernels.STATE_BOUND), np.ones(3)]).astype(np.float32)
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
 
-        self._x = self.equilibrium.x.copy()
-        self._lam = self.equilibrium.lam
-        self._bulge = (0.0, 0.0)
-        self._plant_p = pack_params(self.model)
-        self._tension = 0.0
-        self._steps = 0
-        self._history: list[tuple[float, float]] = []
-        self._renderer = None
+    def inputs(self, lam: float) -> NDArray[np.float64]:
+        """``[lambda, T_x, T_y]`` with the thrust held at the equilibrium's."""
+        return np.array([lam, self.equilibrium.u[1], self.equilibrium.u[2]])
 
-    # ------------------------------------------------------------------ observation and decoding
-
-    def observation(self) -> NDArray[np.float32]:
-        """The observation of the current state (see the table)."""
-        dx = (self._x[:N_LINEAR_STATE] - self.equilibrium.x[:N_LINEAR_STATE]) / OBSERVATION_SCALE
-        phase = self._x[PHI] - self._bulge[1]
-        obs = np.concatenate([np.clip(dx, -_STATE_BOUND, _STATE_BOUND), [math.sin(phase), math.cos(phase), self._lam]])
-        return obs.astype(np.float32)
-
-    @staticmethod
-    def state_deviation(obs: NDArray) -> NDArray[np.float64]:
-        """The SI state deviation (..., 7) that observations (..., 10) encode (exact inside the clip bounds)."""
-        return np.asarray(obs, dtype=np.float64)[..., :N_LINEAR_STATE] * OBSERVATION_SCALE
-
-    # ------------------------------------------------------------------ Gymnasium API
-
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
+    def start(self, rng: np.random.Generator, options: dict[str, Any] | None) -> tuple[NDArray, NDArray, float]:
+        """An episode's initial state (8,), packed plant parameters and bulge amplitude, drawn from ``rng``
+        (see the module docstring's starting state; ``options`` are the reset options)."""
         options = dict(options or {})
         unknown = sorted(set(options) - set(_RESET_OPTIONS))
         if unknown:
             raise ValueError(f"unknown reset option(s) {unknown}; known: {list(_RESET_OPTIONS)}")
-        c, rng, eq = self.config, self.np_random, self.equilibrium
+        c, eq = self.config, self.equilibrium
         scenario = c.scenario is not None
 
         offset_max = c.resolved("altitude_offset_km")
@@ -308,58 +284,131 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             overrides = {**overrides, **options["plant_overrides"]}
 
         plant = self.model.replace(**overrides, bulge_amplitude=float(amplitude), bulge_apex_longitude_rad=float(apex))
-        self._plant_p = pack_params(plant)
-        self._bulge = (float(amplitude), float(apex))
+        p = pack_params(plant)
         x = eq.x.copy()
         x[R] += 1e3 * float(offset)
         if not scenario:
             # Trim the plate for the displaced altitude: a probe that drifted off its equilibrium altitude
             # would have pitched to balance there. (The paper's Fig. 10 scenario moves the altitude alone.)
-            x[THETA_P] = trim_attitude(x, self._input(eq.lam), self._plant_p)
+            x[THETA_P] = trim_attitude(x, self.inputs(eq.lam), p)
         x[THETA_T] += d_tt
         x[THETA_P] += d_tp
         x[THETA_P_DOT] += d_rate
-        self._x = x
-        self._lam = eq.lam
+        return x, p, float(amplitude)
+
+    def info(
+        self, x: NDArray, lam: float, tension: float, steps: int, p: NDArray, bulge_amplitude: float
+    ) -> dict[str, Any]:
+        """The physical quantities of ``info`` (see the module docstring)."""
+        finite = bool(np.all(np.isfinite(x)))
+        return {
+            "time_s": steps * self.control_period_s,
+            "altitude_km": (x[R] - self.model.mars.R_planet) / 1e3,
+            "altitude_error_km": (x[R] - self.x_eq[R]) / 1e3,
+            "lambda_applied": lam,
+            "tension_N": tension,
+            "theta_t_rad": float(x[THETA_T]),
+            "theta_p_rad": float(x[THETA_P]),
+            "dynamic_pressure_Pa": float(core.dynamic_pressure(x, p)) if finite else math.nan,
+            "bulge_amplitude": bulge_amplitude,
+        }
+
+
+def state_deviation(obs: NDArray) -> NDArray[np.float64]:
+    """The SI state deviation (..., 7) that observations (..., 10) encode (exact inside the clip bounds)."""
+    return np.asarray(obs, dtype=np.float64)[..., :N_LINEAR_STATE] * OBSERVATION_SCALE
+
+
+def validated_action(action: Any) -> float:
+    """The commanded lambda of ``action`` (one value), saturated to [-1, 1]; ``ValueError`` if not finite."""
+    a = np.asarray(action, dtype=np.float64).reshape(-1)
+    if a.shape != (1,):
+        raise ValueError(f"action must hold one value (lambda), got shape {np.shape(action)}")
+    value = float(a[0])
+    if not math.isfinite(value):
+        raise ValueError(f"action = {value!r} must be finite (a commanded lambda in [-1, 1])")
+    return min(max(value, -1.0), 1.0)
+
+
+class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
+    """The AtmoTether-v0 environment; the module docstring documents spaces, reward, termination and
+    keywords."""
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode = {render_mode!r} is not one of {self.metadata['render_modes']} or None")
+        self.render_mode = render_mode
+        self.task = AtmoTetherTask(AtmoTetherConfig.from_kwargs(**kwargs))
+        self.config = self.task.config
+        self.model = self.task.model
+        self.equilibrium = self.task.equilibrium
+        self.control_period_s = self.task.control_period_s
+        self.max_steps = self.task.max_steps
+        self.action_space = self.task.action_space
+        self.observation_space = self.task.observation_space
+
+        self._x = self.equilibrium.x.copy()
+        self._u = self.task.inputs(self.equilibrium.lam)
+        self._p = pack_params(self.model)
+        self._bulge_amplitude = 0.0
+        self._obs = np.zeros(N_OBS, dtype=np.float32)
+        self._work = np.empty((5, N_STATE))
+        self._tension = 0.0
         self._steps = 0
-        self._tension = float(core.derivatives(x, self._input(self._lam), self._plant_p, np.empty(N_STATE)))
+        self._history: list[tuple[float, float]] = []
+        self._renderer = None
+
+    state_deviation = staticmethod(state_deviation)
+
+    # ------------------------------------------------------------------ Gymnasium API
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self._x, self._p, self._bulge_amplitude = self.task.start(self.np_random, options)
+        self._u[LAMBDA] = self.task.lam_eq
+        self._steps = 0
+        self._tension = float(core.derivatives(self._x, self._u, self._p, self._work[0]))
+        kernels.observe(self._x, self.task.lam_eq, self._p, self.task.x_eq, OBSERVATION_SCALE, self._obs)
         self._history = [(0.0, self._altitude_error_km())]
         if self.render_mode == "human":
             self.render()
-        return self.observation(), self._info()
+        return self._obs.copy(), self._info()
 
     def step(self, action: NDArray) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != (1,):
-            raise ValueError(f"action must hold one value (lambda), got shape {np.shape(action)}")
-        if not np.isfinite(a[0]):
-            raise ValueError(f"action = {a[0]!r} must be finite (a commanded lambda in [-1, 1])")
-        lam = float(np.clip(a[0], -1.0, 1.0))
+        lam = validated_action(action)
         rate = self.config.action_rate_limit_per_s
         if rate is not None:
             step = rate * self.control_period_s
-            lam = float(np.clip(lam, self._lam - step, self._lam + step))
-        self._lam = lam
-
-        out = np.empty(N_STATE)
-        self._tension = float(
-            core.rk4(self._x, self._input(lam), self._plant_p, self._dt_sub, self.config.substeps, out)
+            previous = self._u[LAMBDA]
+            lam = min(max(lam, previous - step), previous + step)
+        self._u[LAMBDA] = lam
+        t = self.task
+        tension, reward, code = kernels.step_single(
+            self._x,
+            self._u,
+            self._p,
+            t.substep_s,
+            t.substeps,
+            self._work,
+            t.x_eq,
+            OBSERVATION_SCALE,
+            t.lam_eq,
+            t.max_error_m,
+            self._obs,
         )
-        self._x = out
+        self._tension = float(tension)
         self._steps += 1
         self._history.append((self._steps * self.control_period_s, self._altitude_error_km()))
-
-        reason = self._termination()
-        terminated = reason is not None
+        terminated = code != kernels.RUNNING
         truncated = not terminated and self._steps >= self.max_steps
-        dh = self._altitude_error_km() if reason != "non_finite" else math.inf
-        reward = math.exp(-0.5 * (dh / _ALTITUDE_SCALE_KM) ** 2) - LAMBDA_COST * (lam - self.equilibrium.lam) ** 2
         info = self._info()
         if terminated:
-            info["termination"] = reason
+            info["termination"] = kernels.REASONS[code]
         if self.render_mode == "human":
             self.render()
-        return self.observation(), float(reward), terminated, truncated, info
+        return self._obs.copy(), float(reward), terminated, truncated, info
 
     def render(self) -> NDArray[np.uint8] | None:
         if self.render_mode is None:
@@ -379,39 +428,16 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     # ------------------------------------------------------------------ internals
 
-    def _input(self, lam: float) -> NDArray[np.float64]:
-        return np.array([lam, self.equilibrium.u[1], self.equilibrium.u[2]])
-
     def _altitude_error_km(self) -> float:
         return (self._x[R] - self.equilibrium.x[R]) / 1e3
 
-    def _termination(self) -> str | None:
-        if not np.all(np.isfinite(self._x)) or not math.isfinite(self._tension):
-            return "non_finite"
-        if abs(self._altitude_error_km()) > self.config.max_altitude_error_km:
-            return "altitude_error"
-        if self._tension <= 0.0:
-            return "slack_tether"
-        if abs(self._x[THETA_P]) > math.pi / 2:
-            return "flipped_probe"
-        return None
-
     def _info(self) -> dict[str, Any]:
-        finite = bool(np.all(np.isfinite(self._x)))
-        return {
-            "time_s": self._steps * self.control_period_s,
-            "altitude_km": (self._x[R] - self.model.mars.R_planet) / 1e3,
-            "altitude_error_km": self._altitude_error_km(),
-            "lambda_applied": self._lam,
-            "tension_N": self._tension,
-            "theta_t_rad": float(self._x[THETA_T]),
-            "theta_p_rad": float(self._x[THETA_P]),
-            "dynamic_pressure_Pa": float(core.dynamic_pressure(self._x, self._plant_p)) if finite else math.nan,
-            "bulge_amplitude": self._bulge[0],
-        }
+        return self.task.info(
+            self._x, float(self._u[LAMBDA]), self._tension, self._steps, self._p, self._bulge_amplitude
+        )
 
     def _render_view(self) -> dict[str, Any]:
-        pos, _ = packed_point_positions(self._x, self._lam, self._plant_p)
+        pos, _ = packed_point_positions(self._x, float(self._u[LAMBDA]), self._p)
         return {
             "positions_m": pos,
             "theta_p": float(self._x[THETA_P]),
@@ -420,7 +446,7 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             "r_ref_m": self.model.mars.r_ref,
             "history": list(self._history),
             "time_s": self._steps * self.control_period_s,
-            "lambda": self._lam,
+            "lambda": float(self._u[LAMBDA]),
             "tension_N": self._tension,
             "altitude_error_km": self._altitude_error_km(),
             "max_altitude_error_km": self.config.max_altitude_error_km,

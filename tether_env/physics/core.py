@@ -35,7 +35,7 @@ The parameters arrive packed in one float64 vector (layout below, built by
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from tether_env.physics.state import (
     LAMBDA,
@@ -201,17 +201,18 @@ def point_masses(p):
 
 
 @njit(cache=True)
-def _tether_drag(x, pos, vel, p):
-    """Tether drag force at A (N, LVLH) and moment about A (N m) on the tether body."""
+def _tether_drag(x, ax, ay, vax, vay, p, bulge):
+    """Tether drag force at A (N, LVLH) and moment about A (N m) on the tether body, for the attachment
+    point at ``(ax, ay)`` moving at ``(vax, vay)`` (inertial), with the bulge factor of the probe's
+    longitude."""
     ct = np.cos(x[THETA_T])
     st = np.sin(x[THETA_T])
     om = p[P_OMEGA_P]
-    ax = pos[PT_A, 0]
-    ay = pos[PT_A, 1]
+    w_t = x[PHI_DOT] + x[THETA_T_DOT]
     k = 0.5 * p[P_C_DT] * p[P_D]
+    rho0 = p[P_RHO0] * bulge
     if p[P_EXACT_TETHER_DRAG] != 0.0:
         # Exact normal drag: -1/2 C d rho |v_n| v_n per unit length, integrated along the tether.
-        w_t = x[PHI_DOT] + x[THETA_T_DOT]
         n_quad = int(p[P_N_QUAD])
         fx = 0.0 * ax
         fy = 0.0 * ax
@@ -221,13 +222,13 @@ def _tether_drag(x, pos, vel, p):
             wq = p[P_QUAD + n_quad + i]
             rx = ax + xi * ct
             ry = ay + xi * st
-            vx = vel[PT_A, 0] - w_t * xi * st + om * ry
-            vy = vel[PT_A, 1] + w_t * xi * ct - om * rx
+            vx = vax - w_t * xi * st + om * ry
+            vy = vay + w_t * xi * ct - om * rx
             along = vx * ct + vy * st
             nx = vx - along * ct
             ny = vy - along * st
             speed = np.sqrt(nx * nx + ny * ny)
-            rho = density(np.sqrt(rx * rx + ry * ry), x[PHI], p)
+            rho = rho0 * np.exp(-(np.sqrt(rx * rx + ry * ry) - p[P_R_REF]) / p[P_H])
             dfx = -k * rho * speed * nx * wq
             dfy = -k * rho * speed * ny * wq
             fx += dfx
@@ -237,22 +238,29 @@ def _tether_drag(x, pos, vel, p):
     # Paper Eq. 2-4: wind = (phidot - Omega_P) z x r, density decaying from A as exp(-xi cos(theta_t)/H),
     # magnitude factor |v_c x b1| from the rod's centre.
     l_t = p[P_L_T]
-    rho_a = density(np.sqrt(ax * ax + ay * ay), x[PHI], p)
+    rho_a = rho0 * np.exp(-(np.sqrt(ax * ax + ay * ay) - p[P_R_REF]) / p[P_H])
     g0, g1, g2 = exponential_moments(l_t * ct / p[P_H])
     i0 = l_t * g0
     i1 = l_t * l_t * g1
     i2 = l_t * l_t * l_t * g2
-    mx = 0.5 * (pos[PT_G1, 0] + pos[PT_G2, 0])
-    my = 0.5 * (pos[PT_G1, 1] + pos[PT_G2, 1])
-    vcx = 0.5 * (vel[PT_G1, 0] + vel[PT_G2, 0]) + om * my
-    vcy = 0.5 * (vel[PT_G1, 1] + vel[PT_G2, 1]) - om * mx
+    half = 0.5 * l_t
+    mx = ax + half * ct
+    my = ay + half * st
+    vcx = vax - w_t * half * st + om * my
+    vcy = vay + w_t * half * ct - om * mx
     normal_speed = _sabs(vcx * st - vcy * ct)
-    omega = x[PHI_DOT] - om
-    c = -k * rho_a * normal_speed * omega
+    c = -k * rho_a * normal_speed * (x[PHI_DOT] - om)
     fx = c * (-i0 * ay - i1 * st)
     fy = c * (i0 * ax + i1 * ct)
     mz = c * (i1 * (ct * ax + st * ay) + i2)
     return fx, fy, mz
+
+
+@njit(cache=True)
+def tether_drag(x, pos, vel, p):
+    """:func:`_tether_drag` from the point arrays of :func:`kinematics` (for tests and diagnostics)."""
+    bulge = 1.0 + p[P_BULGE_EPS] * np.cos(x[PHI] - p[P_BULGE_PHI])
+    return _tether_drag(x, pos[PT_A, 0], pos[PT_A, 1], vel[PT_A, 0], vel[PT_A, 1], p, bulge)
 
 
 @njit(cache=True)
@@ -269,42 +277,157 @@ def dynamic_pressure(x, p):
 
 
 @njit(cache=True)
-def _probe_aero(x, p, rho):
-    """Sphere drag at P and plate normal force at C (N, LVLH)."""
-    vx, vy = probe_air_velocity(x, p)
-    speed = np.sqrt(vx * vx + vy * vy)
-    ks = 0.5 * p[P_C_DS] * p[P_A_S] * rho
-    nx = np.cos(x[THETA_P])
-    ny = np.sin(x[THETA_P])
-    vn = vx * nx + vy * ny
-    kp = 0.5 * p[P_C_DP] * p[P_A_P] * rho * vn * _sabs(vn)
-    return -ks * speed * vx, -ks * speed * vy, -kp * nx, -kp * ny
+def _gravity(mu, m, rx, ry):
+    r2 = rx * rx + ry * ry
+    g = -mu * m / (r2 * np.sqrt(r2))
+    return g * rx, g * ry
 
 
 @njit(cache=True)
-def _solve4(M, f, out):
-    """Solve the symmetric positive-definite 4x4 system ``M out = f`` by Cholesky, in place of ``out``."""
-    L = M  # overwritten
-    for j in range(N_DOF):
-        s = L[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        L[j, j] = np.sqrt(s)
-        for i in range(j + 1, N_DOF):
-            s = L[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            L[i, j] = s / L[j, j]
-    for i in range(N_DOF):
-        s = f[i]
-        for k in range(i):
-            s -= L[i, k] * out[k]
-        out[i] = s / L[i, i]
-    for i in range(N_DOF - 1, -1, -1):
-        s = out[i]
-        for k in range(i + 1, N_DOF):
-            s -= L[k, i] * out[k]
-        out[i] = s / L[i, i]
+def _solve_spd4(m00, m01, m02, m03, m11, m12, m13, m22, m23, m33, f0, f1, f2, f3):
+    """Solve the symmetric positive-definite 4x4 system by Cholesky, unrolled on scalars."""
+    l00 = np.sqrt(m00)
+    l10 = m01 / l00
+    l20 = m02 / l00
+    l30 = m03 / l00
+    l11 = np.sqrt(m11 - l10 * l10)
+    l21 = (m12 - l20 * l10) / l11
+    l31 = (m13 - l30 * l10) / l11
+    l22 = np.sqrt(m22 - l20 * l20 - l21 * l21)
+    l32 = (m23 - l30 * l20 - l31 * l21) / l22
+    l33 = np.sqrt(m33 - l30 * l30 - l31 * l31 - l32 * l32)
+    y0 = f0 / l00
+    y1 = (f1 - l10 * y0) / l11
+    y2 = (f2 - l20 * y0 - l21 * y1) / l22
+    y3 = (f3 - l30 * y0 - l31 * y1 - l32 * y2) / l33
+    x3 = y3 / l33
+    x2 = (y2 - l32 * x3) / l22
+    x1 = (y1 - l21 * x2 - l31 * x3) / l11
+    x0 = (y0 - l10 * x1 - l20 * x2 - l30 * x3) / l00
+    return x0, x1, x2, x3
+
+
+@njit(cache=True)
+def _kane(x, u, p):
+    """The equations of motion on scalars: ``(Rddot, phiddot, thetaddot_t, thetaddot_p, T_x, T_y)``, the
+    generalized accelerations and the tether's force on the probe (N, LVLH).
+
+    Kane's equations with the partial velocities of :func:`kinematics` written out; of the tether body only
+    its mass ``m_t`` and its first and second moments about A, ``S1`` and ``S2``, enter the inertia terms.
+    Unit vectors: ``n = (cos theta_p, sin theta_p)`` (plate normal, = z x e_cp), ``e_cp = (sin theta_p,
+    -cos theta_p)``, ``b1 = (cos theta_t, sin theta_t)``, ``b2 = z x b1 = (-sin theta_t, cos theta_t)``.
+    """
+    Rp = x[R]
+    Rd = x[R_DOT]
+    pd = x[PHI_DOT]
+    ct = np.cos(x[THETA_T])
+    st = np.sin(x[THETA_T])
+    cp = np.cos(x[THETA_P])
+    sp = np.sin(x[THETA_P])
+    w_p = pd + x[THETA_P_DOT]
+    w_t = pd + x[THETA_T_DOT]
+    mu = p[P_MU]
+    r_cp = p[P_R_CP]
+    a = u[LAMBDA] * r_cp  # attachment point, m from the c.m. along e_cp
+    l_t = p[P_L_T]
+    m_p = p[P_M_P]
+    I_p = p[P_I_P]
+    m_g = 0.5 * p[P_ETA] * l_t  # each Gauss node of the rod
+    m_o = p[P_M_O]
+    node = 0.5 / np.sqrt(3.0)
+    xi1 = (0.5 - node) * l_t
+    xi2 = (0.5 + node) * l_t
+    m_t = 2.0 * m_g + m_o
+    S1 = m_g * (xi1 + xi2) + m_o * l_t
+    S2 = m_g * (xi1 * xi1 + xi2 * xi2) + m_o * l_t * l_t
+    nb = sp * ct - cp * st  # n . b2
+
+    # Attachment point A: position, inertial velocity; velocity-dependent accelerations of P and A.
+    ax = Rp + a * sp
+    ay = -a * cp
+    vax = Rd + w_p * a * cp  # v_P + w_p (z x a e_cp) = v_P + w_p a n
+    vay = Rp * pd + w_p * a * sp
+    apx = -Rp * pd * pd
+    apy = 2.0 * Rd * pd
+    aax = apx - w_p * w_p * a * sp
+    aay = apy + w_p * w_p * a * cp
+
+    # Applied forces. Probe: gravity and sphere drag at P, plate force at C. Tether body: gravity at the
+    # nodes and the orbiter and thrust at the orbiter (total and first moment about A), drag at A plus its
+    # moment.
+    fpx, fpy = _gravity(mu, m_p, Rp, 0.0 * Rp)
+    fcx = 0.0 * Rp
+    fcy = 0.0 * Rp
+    ftx = u[THRUST_X] + 0.0 * Rp
+    fty = u[THRUST_Y] + 0.0 * Rp
+    fxix = l_t * ftx
+    fxiy = l_t * fty
+    gx, gy = _gravity(mu, m_g, ax + xi1 * ct, ay + xi1 * st)
+    ftx += gx
+    fty += gy
+    fxix += xi1 * gx
+    fxiy += xi1 * gy
+    gx, gy = _gravity(mu, m_g, ax + xi2 * ct, ay + xi2 * st)
+    ftx += gx
+    fty += gy
+    fxix += xi2 * gx
+    fxiy += xi2 * gy
+    gx, gy = _gravity(mu, m_o, ax + l_t * ct, ay + l_t * st)
+    ftx += gx
+    fty += gy
+    fxix += l_t * gx
+    fxiy += l_t * gy
+    m_drag = 0.0 * Rp
+    if p[P_RHO0] > 0.0:
+        bulge = 1.0 + p[P_BULGE_EPS] * np.cos(x[PHI] - p[P_BULGE_PHI])
+        rho = p[P_RHO0] * np.exp(-(Rp - p[P_R_REF]) / p[P_H]) * bulge
+        vx, vy = probe_air_velocity(x, p)
+        ks = 0.5 * p[P_C_DS] * p[P_A_S] * rho * np.sqrt(vx * vx + vy * vy)
+        fpx -= ks * vx
+        fpy -= ks * vy
+        vn = vx * cp + vy * sp
+        kp = 0.5 * p[P_C_DP] * p[P_A_P] * rho * vn * _sabs(vn)
+        fcx = -kp * cp
+        fcy = -kp * sp
+        dx, dy, m_drag = _tether_drag(x, ax, ay, vax, vay, p, bulge)
+        ftx += dx
+        fty += dy
+    probe_x = fpx + fcx  # external force on the probe, for the tension
+    probe_y = fpy + fcy
+    # Inertia forces of the point masses, the part that does not multiply qddot.
+    fpx -= m_p * apx
+    fpy -= m_p * apy
+    ftx -= m_t * aax - w_t * w_t * S1 * ct
+    fty -= m_t * aay - w_t * w_t * S1 * st
+    fxix -= S1 * aax - w_t * w_t * S2 * ct
+    fxiy -= S1 * aay - w_t * w_t * S2 * st
+
+    # Generalized forces along (R, phi, theta_t, theta_p).
+    n_fc = cp * fcx + sp * fcy
+    n_ft = cp * ftx + sp * fty
+    b2_fxi = ct * fxiy - st * fxix
+    f0 = fpx + fcx + ftx
+    f1 = Rp * (fpy + fcy + fty) + r_cp * n_fc + a * n_ft + b2_fxi + m_drag
+    f2 = b2_fxi + m_drag
+    f3 = r_cp * n_fc + a * n_ft
+
+    # Mass matrix, upper triangle.
+    m00 = m_p + m_t
+    m01 = m_t * a * cp - S1 * st
+    m02 = -S1 * st
+    m03 = m_t * a * cp
+    m11 = m_p * Rp * Rp + I_p + m_t * (Rp * Rp + a * a + 2.0 * Rp * a * sp) + 2.0 * S1 * (Rp * ct + a * nb) + S2
+    m12 = S1 * (Rp * ct + a * nb) + S2
+    m13 = I_p + m_t * (a * Rp * sp + a * a) + S1 * a * nb
+    m22 = S2 + 0.0 * Rp
+    m23 = S1 * a * nb
+    m33 = I_p + m_t * a * a
+    q0, q1, q2, q3 = _solve_spd4(m00, m01, m02, m03, m11, m12, m13, m22, m23, m33, f0, f1, f2, f3)
+
+    # Tension from the probe's Eq. 9: m_p a_P = F_external + T.
+    tx = m_p * (q0 + apx) - probe_x
+    ty = m_p * (Rp * q1 + apy) - probe_y
+    return q0, q1, q2, q3, tx, ty
 
 
 @njit(cache=True)
@@ -313,68 +436,12 @@ def accelerations(x, u, p, qdd):
 
     Returns the force of the tether on the probe at A, ``(T_x, T_y)`` in N (LVLH).
     """
-    dt = x.dtype
-    pos = np.empty((N_POINTS, 2), dt)
-    vel = np.empty((N_POINTS, 2), dt)
-    V = np.empty((N_POINTS, 2, N_DOF), dt)
-    arest = np.empty((N_POINTS, 2), dt)
-    kinematics(x, u[LAMBDA], p, pos, vel, V, arest)
-    mass = point_masses(p)
-
-    # Applied forces on each point, then inertia forces of the point masses.
-    force = np.zeros((N_POINTS, 2), dt)
-    mu = p[P_MU]
-    for i in range(N_POINTS):
-        if mass[i] > 0.0:
-            r2 = pos[i, 0] * pos[i, 0] + pos[i, 1] * pos[i, 1]
-            g = -mu * mass[i] / (r2 * np.sqrt(r2))
-            force[i, 0] = g * pos[i, 0]
-            force[i, 1] = g * pos[i, 1]
-    force[PT_O, 0] += u[THRUST_X]
-    force[PT_O, 1] += u[THRUST_Y]
-    tether_moment = 0.0 * x[R]
-    if p[P_RHO0] > 0.0:
-        rho = density(x[R], x[PHI], p)
-        sx, sy, plx, ply = _probe_aero(x, p, rho)
-        force[PT_P, 0] += sx
-        force[PT_P, 1] += sy
-        force[PT_C, 0] += plx
-        force[PT_C, 1] += ply
-        tx, ty, tether_moment = _tether_drag(x, pos, vel, p)
-        force[PT_A, 0] += tx
-        force[PT_A, 1] += ty
-    probe_external_x = force[PT_P, 0] + force[PT_C, 0]
-    probe_external_y = force[PT_P, 1] + force[PT_C, 1]
-    for i in range(N_POINTS):
-        force[i, 0] -= mass[i] * arest[i, 0]
-        force[i, 1] -= mass[i] * arest[i, 1]
-
-    # Kane: M = sum m V^T V + I_p w w^T, f = sum V^T F + moments along the angular partials.
-    M = np.zeros((N_DOF, N_DOF), dt)
-    f = np.zeros(N_DOF, dt)
-    for i in range(N_POINTS):
-        for a in range(N_DOF):
-            f[a] += V[i, 0, a] * force[i, 0] + V[i, 1, a] * force[i, 1]
-            if mass[i] > 0.0:
-                for b in range(N_DOF):
-                    M[a, b] += mass[i] * (V[i, 0, a] * V[i, 0, b] + V[i, 1, a] * V[i, 1, b])
-    I_p = p[P_I_P]
-    M[Q_PHI, Q_PHI] += I_p
-    M[Q_PHI, Q_THETA_P] += I_p
-    M[Q_THETA_P, Q_PHI] += I_p
-    M[Q_THETA_P, Q_THETA_P] += I_p
-    f[Q_PHI] += tether_moment
-    f[Q_THETA_T] += tether_moment
-    _solve4(M, f, qdd)
-
-    # Tension from the probe's Eq. 9: m_p a_P = F_external + T.
-    m_p = p[P_M_P]
-    ax = arest[PT_P, 0]
-    ay = arest[PT_P, 1]
-    for j in range(N_DOF):
-        ax += V[PT_P, 0, j] * qdd[j]
-        ay += V[PT_P, 1, j] * qdd[j]
-    return m_p * ax - probe_external_x, m_p * ay - probe_external_y
+    q0, q1, q2, q3, tx, ty = _kane(x, u, p)
+    qdd[Q_R] = q0
+    qdd[Q_PHI] = q1
+    qdd[Q_THETA_T] = q2
+    qdd[Q_THETA_P] = q3
+    return tx, ty
 
 
 @njit(cache=True)
@@ -383,46 +450,60 @@ def derivatives(x, u, p, out):
 
     The tension is the component of the tether's force on the probe along ``b1`` (positive: taut).
     """
-    qdd = np.empty(N_DOF, x.dtype)
-    tx, ty = accelerations(x, u, p, qdd)
+    q0, q1, q2, q3, tx, ty = _kane(x, u, p)
     out[R] = x[R_DOT]
     out[THETA_T] = x[THETA_T_DOT]
     out[THETA_P] = x[THETA_P_DOT]
     out[PHI] = x[PHI_DOT]
-    out[R_DOT] = qdd[Q_R]
-    out[PHI_DOT] = qdd[Q_PHI]
-    out[THETA_T_DOT] = qdd[Q_THETA_T]
-    out[THETA_P_DOT] = qdd[Q_THETA_P]
+    out[R_DOT] = q0
+    out[PHI_DOT] = q1
+    out[THETA_T_DOT] = q2
+    out[THETA_P_DOT] = q3
     return tx * np.cos(x[THETA_T]) + ty * np.sin(x[THETA_T])
 
 
 @njit(cache=True)
-def rk4(x, u, p, dt, n_steps, out):
-    """``n_steps`` classical RK4 steps of ``dt`` seconds with the input held; the result into ``out``.
+def rk4_inplace(x, u, p, dt, n_steps, work):
+    """``n_steps`` classical RK4 steps of ``dt`` seconds on ``x`` in place, the input held.
 
-    Returns the tension (N) at the final state.
+    ``work`` is a (5, 8) scratch array, so nothing is allocated here. Returns the tension (N) at the final
+    state.
     """
-    k1 = np.empty(N_STATE)
-    k2 = np.empty(N_STATE)
-    k3 = np.empty(N_STATE)
-    k4 = np.empty(N_STATE)
-    tmp = np.empty(N_STATE)
-    for i in range(N_STATE):
-        out[i] = x[i]
+    k1 = work[0]
+    k2 = work[1]
+    k3 = work[2]
+    k4 = work[3]
+    tmp = work[4]
     for _ in range(n_steps):
-        derivatives(out, u, p, k1)
+        derivatives(x, u, p, k1)
         for i in range(N_STATE):
-            tmp[i] = out[i] + 0.5 * dt * k1[i]
+            tmp[i] = x[i] + 0.5 * dt * k1[i]
         derivatives(tmp, u, p, k2)
         for i in range(N_STATE):
-            tmp[i] = out[i] + 0.5 * dt * k2[i]
+            tmp[i] = x[i] + 0.5 * dt * k2[i]
         derivatives(tmp, u, p, k3)
         for i in range(N_STATE):
-            tmp[i] = out[i] + dt * k3[i]
+            tmp[i] = x[i] + dt * k3[i]
         derivatives(tmp, u, p, k4)
         for i in range(N_STATE):
-            out[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-    return derivatives(out, u, p, k1)
+            x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    return derivatives(x, u, p, k1)
+
+
+@njit(cache=True)
+def rk4(x, u, p, dt, n_steps, out):
+    """:func:`rk4_inplace` from ``x`` into ``out`` (``x`` untouched); returns the final tension (N)."""
+    for i in range(N_STATE):
+        out[i] = x[i]
+    return rk4_inplace(out, u, p, dt, n_steps, np.empty((5, N_STATE)))
+
+
+@njit(cache=True, parallel=True)
+def rk4_batch(X, U, P, dt, n_steps, tension, work):
+    """:func:`rk4_inplace` for a batch, rows in parallel: states ``X`` (N, 8) in place, inputs ``U`` (N, 3),
+    packed parameters ``P`` (N, n_p), final tensions into ``tension`` (N,), scratch ``work`` (N, 5, 8)."""
+    for i in prange(X.shape[0]):
+        tension[i] = rk4_inplace(X[i], U[i], P[i], dt, n_steps, work[i])
 
 
 @njit(cache=True)

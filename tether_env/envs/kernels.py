@@ -1,0 +1,85 @@
+"""The task's step in compiled form: integrate, observe, reward, terminate, for one environment or a batch.
+
+One function, :func:`_step_one`, defines the observation, the reward and the termination test of
+AtmoTether-v0 (the formulas are documented in :mod:`tether_env.envs.atmotether`); the single environment,
+the Gymnasium vector environment and the Stable-Baselines3 VecEnv all call it, so they cannot drift apart.
+The physics is :func:`tether_env.physics.core.rk4_inplace`.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit, prange
+
+from tether_env.physics import core
+from tether_env.physics.state import LAMBDA, N_LINEAR_STATE, PHI, THETA_P, R
+
+# Termination codes, named in REASONS.
+RUNNING, NON_FINITE, ALTITUDE_ERROR, SLACK_TETHER, FLIPPED_PROBE = range(5)
+REASONS = ("", "non_finite", "altitude_error", "slack_tether", "flipped_probe")
+
+ALTITUDE_SCALE_M = 1e3  # the reward's altitude scale
+LAMBDA_COST = 0.1  # the reward's weight on (lambda - lambda_eq)^2
+STATE_BOUND = 10.0  # observation clip for the state entries
+
+
+@njit(cache=True)
+def observe(x, lam, p, x_eq, obs_scale, obs):
+    """Fill ``obs`` (10,) float32 for state ``x`` and the lambda just applied."""
+    for i in range(N_LINEAR_STATE):
+        v = (x[i] - x_eq[i]) / obs_scale[i]
+        obs[i] = min(max(v, -STATE_BOUND), STATE_BOUND) if math.isfinite(v) else STATE_BOUND
+    phase = x[PHI] - p[core.P_BULGE_PHI]
+    obs[N_LINEAR_STATE] = math.sin(phase) if math.isfinite(phase) else 0.0
+    obs[N_LINEAR_STATE + 1] = math.cos(phase) if math.isfinite(phase) else 1.0
+    obs[N_LINEAR_STATE + 2] = lam
+
+
+@njit(cache=True)
+def _termination(x, tension, x_eq, max_error_m):
+    for i in range(x.shape[0]):
+        if not math.isfinite(x[i]):
+            return NON_FINITE
+    if not math.isfinite(tension):
+        return NON_FINITE
+    if abs(x[R] - x_eq[R]) > max_error_m:
+        return ALTITUDE_ERROR
+    if tension <= 0.0:
+        return SLACK_TETHER
+    if abs(x[THETA_P]) > 0.5 * math.pi:
+        return FLIPPED_PROBE
+    return RUNNING
+
+
+@njit(cache=True)
+def reward(x, lam, x_eq, lam_eq):
+    """``exp(-(dh / 1 km)^2 / 2) - 0.1 (lambda - lambda_eq)^2``; the altitude term is 0 for a non-finite state."""
+    dh = (x[R] - x_eq[R]) / ALTITUDE_SCALE_M
+    altitude = math.exp(-0.5 * dh * dh) if math.isfinite(dh) else 0.0
+    return altitude - LAMBDA_COST * (lam - lam_eq) ** 2
+
+
+@njit(cache=True)
+def _step_one(x, u, p, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, obs):
+    """Advance one environment by one control period in place; returns (tension, reward, reason code)."""
+    tension = core.rk4_inplace(x, u, p, dt, n_sub, work)
+    observe(x, u[LAMBDA], p, x_eq, obs_scale, obs)
+    return tension, reward(x, u[LAMBDA], x_eq, lam_eq), _termination(x, tension, x_eq, max_error_m)
+
+
+@njit(cache=True)
+def step_single(x, u, p, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, obs):
+    """:func:`_step_one` for the single environment."""
+    return _step_one(x, u, p, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, obs)
+
+
+@njit(cache=True, parallel=True)
+def step_batch(active, X, U, P, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, OBS, tension, rewards, reasons):
+    """:func:`_step_one` for the rows of a batch where ``active`` is true, in parallel."""
+    for i in prange(X.shape[0]):
+        if active[i]:
+            t, r, c = _step_one(X[i], U[i], P[i], dt, n_sub, work[i], x_eq, obs_scale, lam_eq, max_error_m, OBS[i])
+            tension[i] = t
+            rewards[i] = r
+            reasons[i] = c
