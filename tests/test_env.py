@@ -214,3 +214,10 @@ def test_a_better_controller_earns_a_higher_return():
                 break
         returns[name] = total
     assert returns["lqr"] > returns["trim"] + 100.0
+
+
+def test_default_substep_is_the_verified_rk4_step():
+    """The conservation tests run RK4 at RK4_SUBSTEP_S: the environment must integrate at that step."""
+    from tether_env.physics.model import RK4_SUBSTEP_S
+
+    assert AtmoTetherEnv().task.substep_s == pytest.approx(RK4_SUBSTEP_S)

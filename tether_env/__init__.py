@@ -14,7 +14,11 @@ from tether_env.physics.params import MarsParams, ModelOptions, TetherModel, Tet
 ENV_ID = "AtmoTether-v0"
 
 if ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=ENV_ID, entry_point="tether_env.envs.atmotether:AtmoTetherEnv")
+    gymnasium.register(
+        id=ENV_ID,
+        entry_point="tether_env.envs.atmotether:AtmoTetherEnv",
+        vector_entry_point="tether_env.envs.vector:AtmoTetherVectorEnv",
+    )
 
 __all__ = ["ENV_ID", "MarsParams", "ModelOptions", "TetherModel", "TetherSystemParams"]
 __version__ = "0.1.0"

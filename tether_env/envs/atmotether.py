@@ -59,12 +59,13 @@ Terminated (``info["termination"]`` names the reason): ``"altitude_error"`` when
 |theta_p| > 90 deg, ``"non_finite"`` if the state is no longer finite. Truncated at
 ``episode_duration_s``.
 
-## Timing: why 0.5 s and 10 substeps, and why 1500 s
+## Timing: why 0.5 s and 5 substeps, and why 1500 s
 
 The plate mode has a 2.8 s period (2.2 rad/s): a 0.5 s control period gives 5.6 samples per period, enough
 for a sampled loop to damp it (the reference LQR places the plate poles at 2 rad/s), while keeping episodes
-short. RK4 substeps of 0.05 s (10 per period) keep the integration error far below the physics (energy
-drift 1e-11 per orbit in vacuum). The reference LQR settles a +10 km offset to within 1 km in about 500 s,
+short. RK4 substeps of 0.1 s (5 per period, omega h = 0.22 for the plate) keep the integration error far
+below the physics: over a whole LQR episode the altitude stays within 8 m of a run with 20 substeps, and in
+vacuum the energy drifts by 1e-9 per orbit. The reference LQR settles a +10 km offset to within 1 km in about 500 s,
 so a 1500 s episode (3000 steps) holds the settled probe for twice as long as the recovery takes.
 
 ## Arguments
@@ -84,7 +85,7 @@ error naming them):
 | attitude_perturbation_rad       | 0.01    | initial theta_t, theta_p perturbations, [0, 0.2]              |
 | pitch_rate_perturbation_rad_s   | 0.01    | initial thetadot_p perturbation, [0, 0.5]                     |
 | control_period_s                | 0.5     | time per step, (0, 5]                                         |
-| substeps                        | 10      | RK4 substeps per step, [1, 1000]                              |
+| substeps                        | 5       | RK4 substeps per step, [1, 1000]                              |
 | episode_duration_s              | 1500    | time limit, > control period                                  |
 | max_altitude_error_km           | 40      | termination bound, (0, 60]                                    |
 | action_rate_limit_per_s         | None    | lambda slew limit, > 0                                        |
@@ -150,7 +151,7 @@ class AtmoTetherConfig:
     attitude_perturbation_rad: float | None = None
     pitch_rate_perturbation_rad_s: float | None = None
     control_period_s: float = 0.5
-    substeps: int = 10
+    substeps: int = 5
     episode_duration_s: float = 1500.0
     max_altitude_error_km: float = 40.0
     action_rate_limit_per_s: float | None = None
@@ -297,10 +298,9 @@ class AtmoTetherTask:
         return x, p, float(amplitude)
 
     def info(
-        self, x: NDArray, lam: float, tension: float, steps: int, p: NDArray, bulge_amplitude: float
+        self, x: NDArray, lam: float, tension: float, steps: int, q: float, bulge_amplitude: float
     ) -> dict[str, Any]:
-        """The physical quantities of ``info`` (see the module docstring)."""
-        finite = bool(np.all(np.isfinite(x)))
+        """The physical quantities of ``info`` (see the module docstring); ``q`` is the dynamic pressure."""
         return {
             "time_s": steps * self.control_period_s,
             "altitude_km": (x[R] - self.model.mars.R_planet) / 1e3,
@@ -309,7 +309,7 @@ class AtmoTetherTask:
             "tension_N": tension,
             "theta_t_rad": float(x[THETA_T]),
             "theta_p_rad": float(x[THETA_P]),
-            "dynamic_pressure_Pa": float(core.dynamic_pressure(x, p)) if finite else math.nan,
+            "dynamic_pressure_Pa": q,
             "bulge_amplitude": bulge_amplitude,
         }
 
@@ -321,10 +321,13 @@ def state_deviation(obs: NDArray) -> NDArray[np.float64]:
 
 def validated_action(action: Any) -> float:
     """The commanded lambda of ``action`` (one value), saturated to [-1, 1]; ``ValueError`` if not finite."""
-    a = np.asarray(action, dtype=np.float64).reshape(-1)
-    if a.shape != (1,):
-        raise ValueError(f"action must hold one value (lambda), got shape {np.shape(action)}")
-    value = float(a[0])
+    if isinstance(action, np.ndarray) and action.shape == (1,):
+        value = float(action[0])  # the common case, without a copy
+    else:
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (1,):
+            raise ValueError(f"action must hold one value (lambda), got shape {np.shape(action)}")
+        value = float(a[0])
     if not math.isfinite(value):
         raise ValueError(f"action = {value!r} must be finite (a commanded lambda in [-1, 1])")
     return min(max(value, -1.0), 1.0)
@@ -356,6 +359,7 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._obs = np.zeros(N_OBS, dtype=np.float32)
         self._work = np.empty((5, N_STATE))
         self._tension = 0.0
+        self._q = 0.0
         self._steps = 0
         self._history: list[tuple[float, float]] = []
         self._renderer = None
@@ -370,6 +374,7 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._u[LAMBDA] = self.task.lam_eq
         self._steps = 0
         self._tension = float(core.derivatives(self._x, self._u, self._p, self._work[0]))
+        self._q = float(core.dynamic_pressure(self._x, self._p))
         kernels.observe(self._x, self.task.lam_eq, self._p, self.task.x_eq, OBSERVATION_SCALE, self._obs)
         self._history = [(0.0, self._altitude_error_km())]
         if self.render_mode == "human":
@@ -385,7 +390,7 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             lam = min(max(lam, previous - step), previous + step)
         self._u[LAMBDA] = lam
         t = self.task
-        tension, reward, code = kernels.step_single(
+        tension, reward, code, q = kernels.step_single(
             self._x,
             self._u,
             self._p,
@@ -399,6 +404,7 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             self._obs,
         )
         self._tension = float(tension)
+        self._q = float(q)
         self._steps += 1
         self._history.append((self._steps * self.control_period_s, self._altitude_error_km()))
         terminated = code != kernels.RUNNING
@@ -433,7 +439,7 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     def _info(self) -> dict[str, Any]:
         return self.task.info(
-            self._x, float(self._u[LAMBDA]), self._tension, self._steps, self._p, self._bulge_amplitude
+            self._x, float(self._u[LAMBDA]), self._tension, self._steps, self._q, self._bulge_amplitude
         )
 
     def _render_view(self) -> dict[str, Any]:

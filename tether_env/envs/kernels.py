@@ -62,10 +62,15 @@ def reward(x, lam, x_eq, lam_eq):
 
 @njit(cache=True)
 def _step_one(x, u, p, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, obs):
-    """Advance one environment by one control period in place; returns (tension, reward, reason code)."""
+    """Advance one environment by one control period in place.
+
+    Returns (tension N, reward, reason code, dynamic pressure Pa).
+    """
     tension = core.rk4_inplace(x, u, p, dt, n_sub, work)
     observe(x, u[LAMBDA], p, x_eq, obs_scale, obs)
-    return tension, reward(x, u[LAMBDA], x_eq, lam_eq), _termination(x, tension, x_eq, max_error_m)
+    code = _termination(x, tension, x_eq, max_error_m)
+    q = core.dynamic_pressure(x, p) if code != NON_FINITE else math.nan
+    return tension, reward(x, u[LAMBDA], x_eq, lam_eq), code, q
 
 
 @njit(cache=True)
@@ -74,12 +79,34 @@ def step_single(x, u, p, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, 
     return _step_one(x, u, p, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, obs)
 
 
+@njit(cache=True)
+def _step_row(i, X, U, P, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, OBS, tension, rewards, reasons, q):
+    t, r, c, qi = _step_one(X[i], U[i], P[i], dt, n_sub, work[i], x_eq, obs_scale, lam_eq, max_error_m, OBS[i])
+    tension[i] = t
+    rewards[i] = r
+    reasons[i] = c
+    q[i] = qi
+
+
 @njit(cache=True, parallel=True)
-def step_batch(active, X, U, P, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, OBS, tension, rewards, reasons):
-    """:func:`_step_one` for the rows of a batch where ``active`` is true, in parallel."""
+def step_batch(
+    active, X, U, P, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, OBS, tension, rewards, reasons, q
+):
+    """:func:`_step_one` for the rows of a batch where ``active`` is true, rows in parallel."""
     for i in prange(X.shape[0]):
         if active[i]:
-            t, r, c = _step_one(X[i], U[i], P[i], dt, n_sub, work[i], x_eq, obs_scale, lam_eq, max_error_m, OBS[i])
-            tension[i] = t
-            rewards[i] = r
-            reasons[i] = c
+            _step_row(
+                i, X, U, P, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, OBS, tension, rewards, reasons, q
+            )
+
+
+@njit(cache=True)
+def step_batch_serial(
+    active, X, U, P, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, OBS, tension, rewards, reasons, q
+):
+    """:func:`step_batch` on one thread, for small batches where starting threads costs more than it saves."""
+    for i in range(X.shape[0]):
+        if active[i]:
+            _step_row(
+                i, X, U, P, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, OBS, tension, rewards, reasons, q
+            )

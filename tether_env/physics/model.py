@@ -22,9 +22,9 @@ from tether_env.physics.state import LAMBDA, N_INPUT, N_STATE
 _QUAD_PANEL_EDGES_H = (0.0, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0)
 _QUAD_NODES_PER_PANEL = 8
 
-#: RK4 substep the environment integrates with, s. The plate mode has a 2.8 s period and the closed-loop
-#: plate dynamics stay well inside RK4's stability region at this step.
-RK4_SUBSTEP_S = 0.05
+#: RK4 substep the environment integrates with, s (its default control period over its default substeps).
+#: The plate mode has a 2.8 s period; at this step omega h = 0.22, far inside RK4's stability region.
+RK4_SUBSTEP_S = 0.1
 
 
 def _tether_quadrature(l_t: float, H: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -1,0 +1,217 @@
+"""Native batched AtmoTether-v0: a batch engine, and a Gymnasium vector environment over it.
+
+``gym.make_vec("AtmoTether-v0", num_envs=N)`` (``vectorization_mode="vector_entry_point"``, the default for
+this id) returns :class:`AtmoTetherVectorEnv`. All N environments advance in one call of the compiled
+:func:`tether_env.envs.kernels.step_batch` (rows in parallel over the cores), with the same task
+(:class:`~tether_env.envs.atmotether.AtmoTetherTask`) and the same step kernel as the single environment:
+sub-environment ``i`` reset with seed ``s + i`` follows exactly the trajectory of ``gym.make("AtmoTether-v0")``
+reset with seed ``s + i`` under the same actions.
+
+Autoreset is ``NEXT_STEP`` (Gymnasium's default): the step after a sub-environment ends resets it, returning
+its first observation with reward 0 and both flags false. Truncation at the time limit is counted inside.
+``infos`` holds each quantity of the single environment's ``info`` as an array of N, with Gymnasium's
+``_key`` masks; ``termination`` is set where an episode terminated.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+from numpy.typing import NDArray
+
+from tether_env.envs import kernels
+from tether_env.envs.atmotether import N_OBS, OBSERVATION_SCALE, AtmoTetherConfig, AtmoTetherTask
+from tether_env.physics import core
+from tether_env.physics.model import pack_params
+from tether_env.physics.params import check_range
+from tether_env.physics.state import LAMBDA, N_STATE, THETA_P, THETA_T, R
+
+#: Below this many environments one thread steps them all: starting the parallel loop costs more.
+_PARALLEL_FROM = 32
+
+
+class TetherBatch:
+    """``num_envs`` AtmoTether-v0 environments as arrays, stepped together.
+
+    Parameters
+    ----------
+    num_envs: how many environments.
+    task: the task they share (configuration, equilibrium, spaces).
+    """
+
+    def __init__(self, num_envs: int, task: AtmoTetherTask) -> None:
+        if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool):
+            raise ValueError(f"num_envs = {num_envs!r} must be an integer >= 1")
+        check_range("num_envs", num_envs, 1, 1e6)
+        n = int(num_envs)
+        self.num_envs = n
+        self.task = task
+        p0 = pack_params(task.model)
+        self.X = np.tile(task.x_eq, (n, 1))
+        self.U = np.tile(task.inputs(task.lam_eq), (n, 1))
+        self.P = np.tile(p0, (n, 1))
+        self.work = np.empty((n, 5, N_STATE))
+        self.obs = np.zeros((n, N_OBS), dtype=np.float32)
+        self.tension = np.zeros(n)
+        self.rewards = np.zeros(n)
+        self.codes = np.zeros(n, dtype=np.int64)
+        self.q = np.zeros(n)
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.bulge_amplitude = np.zeros(n)
+        self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
+        self._step = kernels.step_batch if n >= _PARALLEL_FROM else kernels.step_batch_serial
+
+    def seed(self, seed: int | list[int | None] | None) -> None:
+        """Reseed the per-environment generators: an int ``s`` gives environment ``i`` the seed ``s + i``."""
+        if seed is None:
+            return
+        seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, (int, np.integer)) else list(seed)
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"seed must be an int or a list of {self.num_envs} seeds, got {len(seeds)}")
+        self.rngs = [seeding.np_random(s)[0] for s in seeds]
+
+    def reset_one(self, i: int, options: dict[str, Any] | None = None) -> None:
+        """Start a new episode in environment ``i`` from its own generator."""
+        t = self.task
+        x, p, amplitude = t.start(self.rngs[i], options)
+        self.X[i] = x
+        self.P[i] = p
+        self.U[i, LAMBDA] = t.lam_eq
+        self.steps[i] = 0
+        self.bulge_amplitude[i] = amplitude
+        self.codes[i] = kernels.RUNNING
+        self.rewards[i] = 0.0
+        self.tension[i] = core.derivatives(self.X[i], self.U[i], self.P[i], self.work[i, 0])
+        self.q[i] = core.dynamic_pressure(self.X[i], self.P[i])
+        kernels.observe(self.X[i], t.lam_eq, self.P[i], t.x_eq, OBSERVATION_SCALE, self.obs[i])
+
+    def step(self, lam: NDArray[np.float64], active: NDArray[np.bool_]) -> None:
+        """Advance the ``active`` environments one period with attachment points ``lam`` (already valid)."""
+        t = self.task
+        self.U[active, LAMBDA] = lam[active]
+        self._step(
+            active,
+            self.X,
+            self.U,
+            self.P,
+            t.substep_s,
+            t.substeps,
+            self.work,
+            t.x_eq,
+            OBSERVATION_SCALE,
+            t.lam_eq,
+            t.max_error_m,
+            self.obs,
+            self.tension,
+            self.rewards,
+            self.codes,
+            self.q,
+        )
+        self.steps[active] += 1
+
+    def terminated(self) -> NDArray[np.bool_]:
+        return self.codes != kernels.RUNNING
+
+    def truncated(self) -> NDArray[np.bool_]:
+        return ~self.terminated() & (self.steps >= self.task.max_steps)
+
+    def info_arrays(self) -> dict[str, NDArray]:
+        """The single environment's ``info`` quantities, one array of N each."""
+        t = self.task
+        return {
+            "time_s": self.steps * t.control_period_s,
+            "altitude_km": (self.X[:, R] - t.model.mars.R_planet) / 1e3,
+            "altitude_error_km": (self.X[:, R] - t.x_eq[R]) / 1e3,
+            "lambda_applied": self.U[:, LAMBDA].copy(),
+            "tension_N": self.tension.copy(),
+            "theta_t_rad": self.X[:, THETA_T].copy(),
+            "theta_p_rad": self.X[:, THETA_P].copy(),
+            "dynamic_pressure_Pa": self.q.copy(),
+            "bulge_amplitude": self.bulge_amplitude.copy(),
+        }
+
+    def validated_actions(self, actions: Any) -> NDArray[np.float64]:
+        """Commanded lambdas (N,) from ``actions`` (N,) or (N, 1), saturated; ``ValueError`` if not finite."""
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape not in ((self.num_envs,), (self.num_envs, 1)):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 1), got {a.shape}")
+        a = a.reshape(self.num_envs)
+        bad = ~np.isfinite(a)
+        if bad.any():
+            raise ValueError(
+                f"actions must be finite; got {a[bad][:3].tolist()} at indices {np.flatnonzero(bad)[:3].tolist()}"
+            )
+        lam = np.clip(a, -1.0, 1.0)
+        rate = self.task.config.action_rate_limit_per_s
+        if rate is not None:
+            step = rate * self.task.control_period_s
+            previous = self.U[:, LAMBDA]
+            lam = np.clip(lam, previous - step, previous + step)
+        return lam
+
+
+def _with_masks(values: dict[str, NDArray], mask: NDArray[np.bool_]) -> dict[str, Any]:
+    infos: dict[str, Any] = {}
+    for key, value in values.items():
+        infos[key] = value
+        infos["_" + key] = mask.copy()
+    return infos
+
+
+class AtmoTetherVectorEnv(gym.vector.VectorEnv):
+    """``num_envs`` AtmoTether-v0 environments in one process, stepped by one compiled call.
+
+    Keywords are those of :class:`~tether_env.envs.atmotether.AtmoTetherEnv` (validated the same way), plus
+    ``num_envs``. Rendering is not offered by the batch; render a single environment instead.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs: Any) -> None:
+        if render_mode is not None:
+            raise ValueError(f"render_mode = {render_mode!r}: the vector environment does not render")
+        self.render_mode = None
+        self.task = AtmoTetherTask(AtmoTetherConfig.from_kwargs(**kwargs))
+        self.batch = TetherBatch(num_envs, self.task)
+        self.num_envs = self.batch.num_envs
+        self.single_action_space = self.task.action_space
+        self.single_observation_space = self.task.observation_space
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.equilibrium = self.task.equilibrium
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed if isinstance(seed, (int, np.integer)) or seed is None else None)
+        self.batch.seed(seed)
+        for i in range(self.num_envs):
+            self.batch.reset_one(i, options)
+        self._autoreset[:] = False
+        return self.batch.obs.copy(), _with_masks(self.batch.info_arrays(), np.ones(self.num_envs, dtype=bool))
+
+    def step(self, actions: Any):
+        b = self.batch
+        lam = b.validated_actions(actions)
+        restart = self._autoreset.copy()
+        b.step(lam, ~restart)
+        for i in np.flatnonzero(restart):
+            b.reset_one(int(i))
+        terminated = b.terminated()
+        truncated = b.truncated()
+        rewards = b.rewards.copy()
+        rewards[restart] = 0.0
+        terminated[restart] = False
+        truncated[restart] = False
+        self._autoreset = terminated | truncated
+        infos = _with_masks(b.info_arrays(), np.ones(self.num_envs, dtype=bool))
+        if terminated.any():
+            infos["termination"] = np.array(
+                [kernels.REASONS[c] if d else "" for c, d in zip(b.codes, terminated, strict=True)], dtype=object
+            )
+            infos["_termination"] = terminated.copy()
+        return b.obs.copy(), rewards, terminated, truncated, infos
