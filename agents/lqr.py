@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from tether_env.analysis.linearize import linearize
 from tether_env.analysis.lqr import PAPER_Q, PAPER_R, SLOW_STATES, SampledDesign, design_two_time_scale
-from tether_env.envs.atmotether import N_OBS, AtmoTetherEnv
+from tether_env.envs.atmotether import N_OBS, AtmoTetherTask, state_deviation
 from tether_env.physics.params import check_range
 
 PREVIOUS_ACTION = N_OBS - 1  # observation index of the lambda applied at the previous step
@@ -33,8 +33,8 @@ class LQRAgent:
 
     Parameters
     ----------
-    env: an ``AtmoTether-v0`` environment (wrapped or not); its equilibrium, linearisation and control
-        period define the design.
+    env: an ``AtmoTether-v0`` environment, wrapped or not: single, Gymnasium vector or SB3 VecEnv; its
+        equilibrium, linearisation and control period define the design.
     Q_slow, R_slow: slow-LQR weights on (R_p, theta_t, Rdot_p, phidot, thetadot_t), normalised units
         (default: the paper's Eq. 16 on those states).
     plate_frequency, plate_damping: the closed-loop plate poles, rad/s and -.
@@ -52,31 +52,33 @@ class LQRAgent:
         slow_limit: float = 0.5,
         slew_per_s: float = 0.1,
     ) -> None:
-        base = env.unwrapped
-        if not isinstance(base, AtmoTetherEnv):
-            raise ValueError(f"LQRAgent needs an AtmoTether-v0 environment, got {type(base).__name__}")
+        task = getattr(getattr(env, "unwrapped", env), "task", None)
+        if not isinstance(task, AtmoTetherTask):
+            raise ValueError(
+                f"LQRAgent needs an AtmoTether-v0 environment (single, vector or SB3 VecEnv), got {type(env).__name__}"
+            )
         check_range("slew_per_s", slew_per_s, 0.0, low_open=True)
-        self.equilibrium = base.equilibrium
-        self.control_period_s = base.control_period_s
+        self.equilibrium = task.equilibrium
+        self.control_period_s = task.control_period_s
         self.design: SampledDesign = design_two_time_scale(
-            linearize(base.equilibrium),
-            base.control_period_s,
+            linearize(task.equilibrium),
+            task.control_period_s,
             Q_slow=Q_slow,
             R_slow=R_slow,
             plate_frequency=plate_frequency,
             plate_damping=plate_damping,
             slow_limit=slow_limit,
         )
-        self.max_step = slew_per_s * base.control_period_s
-        self.observation_space = env.observation_space
-        self.action_space = env.action_space
+        self.max_step = slew_per_s * task.control_period_s
+        self.observation_space = task.observation_space
+        self.action_space = task.action_space
 
     def act(self, observation: NDArray) -> NDArray[np.float32]:
         """Actions (..., 1) for observations (..., 10)."""
         obs = np.asarray(observation, dtype=np.float64)
         if obs.shape[-1] != N_OBS:
             raise ValueError(f"observation must have {N_OBS} entries in its last axis, got shape {obs.shape}")
-        lam = self.equilibrium.lam + self.design.delta_lambda(AtmoTetherEnv.state_deviation(obs))
+        lam = self.equilibrium.lam + self.design.delta_lambda(state_deviation(obs))
         previous = obs[..., PREVIOUS_ACTION]
         lam = np.clip(lam, previous - self.max_step, previous + self.max_step)
         return np.clip(lam, -1.0, 1.0)[..., None].astype(np.float32)

@@ -15,6 +15,7 @@ its first observation with reward 0 and both flags false. Truncation at the time
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -66,14 +67,17 @@ class TetherBatch:
         self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
         self._step = kernels.step_batch if n >= _PARALLEL_FROM else kernels.step_batch_serial
 
-    def seed(self, seed: int | list[int | None] | None) -> None:
-        """Reseed the per-environment generators: an int ``s`` gives environment ``i`` the seed ``s + i``."""
+    def seed(self, seed: int | Sequence[int | None] | None) -> None:
+        """Reseed the per-environment generators: an int ``s`` gives environment ``i`` the seed ``s + i``;
+        a list gives each its own, and a None entry (or ``seed=None``) keeps that generator as it is."""
         if seed is None:
             return
         seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, (int, np.integer)) else list(seed)
         if len(seeds) != self.num_envs:
             raise ValueError(f"seed must be an int or a list of {self.num_envs} seeds, got {len(seeds)}")
-        self.rngs = [seeding.np_random(s)[0] for s in seeds]
+        for i, s in enumerate(seeds):
+            if s is not None:
+                self.rngs[i] = seeding.np_random(int(s))[0]
 
     def reset_one(self, i: int, options: dict[str, Any] | None = None) -> None:
         """Start a new episode in environment ``i`` from its own generator."""
