@@ -22,8 +22,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
-from scipy.optimize import minimize_scalar, newton, root
+from scipy.optimize import minimize_scalar, root
 
 from tether_env.physics import core
 from tether_env.physics.model import pack_params, packed_point_positions
@@ -382,25 +383,35 @@ def equilibrium_grid(
     return grid
 
 
+@njit(cache=True)
+def _pitch_balance(x, u, p, tol, max_iter):
+    """Newton's method on thetaddot_p(theta_p) with the exact (complex-step) derivative; NaN if it fails."""
+    y = x.astype(np.complex128)
+    uc = u.astype(np.complex128)
+    out = np.empty(N_STATE, np.complex128)
+    theta = x[THETA_P]
+    for _ in range(max_iter):
+        y[THETA_P] = theta + 1e-30j
+        core.derivatives(y, uc, p, out)
+        f = out[THETA_P_DOT].real
+        slope = out[THETA_P_DOT].imag / 1e-30
+        if slope == 0.0 or not np.isfinite(slope):
+            return np.nan
+        step = f / slope
+        theta -= step
+        if abs(step) < tol:
+            return theta
+    return np.nan
+
+
 def trim_attitude(x: NDArray[np.float64], u: NDArray[np.float64], p: NDArray[np.float64]) -> float:
     """The probe attitude theta_p (rad) near ``x``'s at which the probe is in pitch balance,
     ``thetaddot_p = 0``, all other states and the input ``u`` held; ``p`` is a packed parameter vector.
 
     Raises :class:`EquilibriumError` if there is no such attitude within 60 degrees of ``x``'s.
     """
-    y = np.array(x, dtype=np.float64)
-    out = np.empty(N_STATE)
-
-    def pitch_acceleration(theta_p: float) -> float:
-        y[THETA_P] = theta_p
-        core.derivatives(y, u, p, out)
-        return float(out[THETA_P_DOT])
-
     start = float(x[THETA_P])
-    try:
-        theta = float(newton(pitch_acceleration, start, tol=1e-12, maxiter=100))
-    except RuntimeError as err:
-        raise EquilibriumError(f"no pitch balance near theta_p = {np.degrees(start):.1f} deg ({err})") from err
+    theta = float(_pitch_balance(np.asarray(x, dtype=np.float64), np.asarray(u, dtype=np.float64), p, 1e-12, 50))
     if not np.isfinite(theta) or abs(theta - start) > np.radians(60.0):
         raise EquilibriumError(f"no pitch balance within 60 deg of theta_p = {np.degrees(start):.1f} deg")
     return theta

@@ -122,7 +122,7 @@ from numpy.typing import NDArray
 from tether_env.analysis.equilibrium import Equilibrium, equilibrium_at, trim_attitude
 from tether_env.envs import kernels
 from tether_env.physics import core
-from tether_env.physics.model import pack_params, packed_point_positions
+from tether_env.physics.model import pack_params, packed_point_positions, with_bulge
 from tether_env.physics.params import TetherModel, check_range
 from tether_env.physics.state import LAMBDA, N_LINEAR_STATE, N_STATE, THETA_P, THETA_P_DOT, THETA_T, R
 
@@ -242,6 +242,7 @@ class AtmoTetherTask:
         self.max_error_m = 1e3 * config.max_altitude_error_km
         self.x_eq = self.equilibrium.x.copy()
         self.lam_eq = float(self.equilibrium.lam)
+        self._plant_params = pack_params(self.model)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         high = np.concatenate([np.full(N_LINEAR_STATE, kernels.STATE_BOUND), np.ones(3)]).astype(np.float32)
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
@@ -284,8 +285,8 @@ class AtmoTetherTask:
             _check_overrides(options["plant_overrides"])
             overrides = {**overrides, **options["plant_overrides"]}
 
-        plant = self.model.replace(**overrides, bulge_amplitude=float(amplitude), bulge_apex_longitude_rad=float(apex))
-        p = pack_params(plant)
+        plant = self._plant_params if not overrides else pack_params(self.model.replace(**overrides))
+        p = with_bulge(plant, float(amplitude), float(apex))
         x = eq.x.copy()
         x[R] += 1e3 * float(offset)
         if not scenario:

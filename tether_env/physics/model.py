@@ -6,6 +6,7 @@ hand float64 arrays to :mod:`tether_env.physics.core`.
 
 from __future__ import annotations
 
+import functools
 import itertools
 from collections.abc import Callable, Sequence
 
@@ -27,14 +28,19 @@ _QUAD_NODES_PER_PANEL = 8
 RK4_SUBSTEP_S = 0.1
 
 
+@functools.lru_cache(maxsize=64)
 def _tether_quadrature(l_t: float, H: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Nodes and weights (read-only: they are cached, keyed by the tether length and scale height)."""
     edges = [e * H for e in _QUAD_PANEL_EDGES_H if e * H < l_t] + [l_t]
     gx, gw = np.polynomial.legendre.leggauss(_QUAD_NODES_PER_PANEL)
     nodes, weights = [], []
     for a, b in itertools.pairwise(edges):
         nodes.append(0.5 * (b - a) * gx + 0.5 * (a + b))
         weights.append(0.5 * (b - a) * gw)
-    return np.concatenate(nodes), np.concatenate(weights)
+    nodes, weights = np.concatenate(nodes), np.concatenate(weights)
+    nodes.flags.writeable = False
+    weights.flags.writeable = False
+    return nodes, weights
 
 
 def pack_params(model: TetherModel) -> NDArray[np.float64]:
@@ -65,6 +71,16 @@ def pack_params(model: TetherModel) -> NDArray[np.float64]:
     head[core.P_BULGE_PHI] = o.bulge_apex_longitude_rad
     head[core.P_N_QUAD] = nodes.size
     return np.concatenate([head, nodes, weights])
+
+
+def with_bulge(p: NDArray[np.float64], amplitude: float, apex_longitude_rad: float) -> NDArray[np.float64]:
+    """A copy of the packed vector ``p`` with the diurnal bulge set (cheaper than packing a new model)."""
+    check_range("bulge_amplitude", amplitude, 0.0, 1.0, high_open=True)
+    check_range("bulge_apex_longitude_rad", apex_longitude_rad)
+    out = p.copy()
+    out[core.P_BULGE_EPS] = amplitude
+    out[core.P_BULGE_PHI] = apex_longitude_rad
+    return out
 
 
 def _as_state(x: ArrayLike, dtype: type = np.float64) -> NDArray:
