@@ -201,12 +201,10 @@ def point_masses(p):
 
 
 @njit(cache=True)
-def _tether_drag(x, ax, ay, vax, vay, p, bulge):
-    """Tether drag force at A (N, LVLH) and moment about A (N m) on the tether body, for the attachment
-    point at ``(ax, ay)`` moving at ``(vax, vay)`` (inertial), with the bulge factor of the probe's
-    longitude."""
-    ct = np.cos(x[THETA_T])
-    st = np.sin(x[THETA_T])
+def _tether_drag(x, ct, st, ax, ay, vax, vay, p, bulge):
+    """Tether drag force at A (N, LVLH) and moment about A (N m) on the tether body, for the tether along
+    ``(ct, st) = (cos theta_t, sin theta_t)`` and the attachment point at ``(ax, ay)`` moving at
+    ``(vax, vay)`` (inertial), with the bulge factor of the probe's longitude."""
     om = p[P_OMEGA_P]
     w_t = x[PHI_DOT] + x[THETA_T_DOT]
     k = 0.5 * p[P_C_DT] * p[P_D]
@@ -260,7 +258,9 @@ def _tether_drag(x, ax, ay, vax, vay, p, bulge):
 def tether_drag(x, pos, vel, p):
     """:func:`_tether_drag` from the point arrays of :func:`kinematics` (for tests and diagnostics)."""
     bulge = 1.0 + p[P_BULGE_EPS] * np.cos(x[PHI] - p[P_BULGE_PHI])
-    return _tether_drag(x, pos[PT_A, 0], pos[PT_A, 1], vel[PT_A, 0], vel[PT_A, 1], p, bulge)
+    ct = np.cos(x[THETA_T])
+    st = np.sin(x[THETA_T])
+    return _tether_drag(x, ct, st, pos[PT_A, 0], pos[PT_A, 1], vel[PT_A, 0], vel[PT_A, 1], p, bulge)
 
 
 @njit(cache=True)
@@ -285,32 +285,36 @@ def _gravity(mu, m, rx, ry):
 
 @njit(cache=True)
 def _solve_spd4(m00, m01, m02, m03, m11, m12, m13, m22, m23, m33, f0, f1, f2, f3):
-    """Solve the symmetric positive-definite 4x4 system by Cholesky, unrolled on scalars."""
-    l00 = np.sqrt(m00)
-    l10 = m01 / l00
-    l20 = m02 / l00
-    l30 = m03 / l00
-    l11 = np.sqrt(m11 - l10 * l10)
-    l21 = (m12 - l20 * l10) / l11
-    l31 = (m13 - l30 * l10) / l11
-    l22 = np.sqrt(m22 - l20 * l20 - l21 * l21)
-    l32 = (m23 - l30 * l20 - l31 * l21) / l22
-    l33 = np.sqrt(m33 - l30 * l30 - l31 * l31 - l32 * l32)
-    y0 = f0 / l00
-    y1 = (f1 - l10 * y0) / l11
-    y2 = (f2 - l20 * y0 - l21 * y1) / l22
-    y3 = (f3 - l30 * y0 - l31 * y1 - l32 * y2) / l33
-    x3 = y3 / l33
-    x2 = (y2 - l32 * x3) / l22
-    x1 = (y1 - l21 * x2 - l31 * x3) / l11
-    x0 = (y0 - l10 * x1 - l20 * x2 - l30 * x3) / l00
+    """Solve the symmetric positive-definite 4x4 system by LDL^T (no square roots), unrolled on scalars."""
+    d0 = m00
+    l10 = m01 / d0
+    l20 = m02 / d0
+    l30 = m03 / d0
+    d1 = m11 - l10 * m01
+    e21 = m12 - l20 * m01  # d1 * l21
+    e31 = m13 - l30 * m01  # d1 * l31
+    l21 = e21 / d1
+    l31 = e31 / d1
+    d2 = m22 - l20 * m02 - l21 * e21
+    e32 = m23 - l30 * m02 - l31 * e21  # d2 * l32
+    l32 = e32 / d2
+    d3 = m33 - l30 * m03 - l31 * e31 - l32 * e32
+    y0 = f0
+    y1 = f1 - l10 * y0
+    y2 = f2 - l20 * y0 - l21 * y1
+    y3 = f3 - l30 * y0 - l31 * y1 - l32 * y2
+    x3 = y3 / d3
+    x2 = y2 / d2 - l32 * x3
+    x1 = y1 / d1 - l21 * x2 - l31 * x3
+    x0 = y0 / d0 - l10 * x1 - l20 * x2 - l30 * x3
     return x0, x1, x2, x3
 
 
 @njit(cache=True)
 def _kane(x, u, p):
-    """The equations of motion on scalars: ``(Rddot, phiddot, thetaddot_t, thetaddot_p, T_x, T_y)``, the
-    generalized accelerations and the tether's force on the probe (N, LVLH).
+    """The equations of motion on scalars: ``(Rddot, phiddot, thetaddot_t, thetaddot_p, T_x, T_y, T)``, the
+    generalized accelerations, the tether's force on the probe (N, LVLH) and its component along the
+    tether, the tension.
 
     Kane's equations with the partial velocities of :func:`kinematics` written out; of the tether body only
     its mass ``m_t`` and its first and second moments about A, ``S1`` and ``S2``, enter the inertia terms.
@@ -389,7 +393,7 @@ def _kane(x, u, p):
         kp = 0.5 * p[P_C_DP] * p[P_A_P] * rho * vn * _sabs(vn)
         fcx = -kp * cp
         fcy = -kp * sp
-        dx, dy, m_drag = _tether_drag(x, ax, ay, vax, vay, p, bulge)
+        dx, dy, m_drag = _tether_drag(x, ct, st, ax, ay, vax, vay, p, bulge)
         ftx += dx
         fty += dy
     probe_x = fpx + fcx  # external force on the probe, for the tension
@@ -427,7 +431,7 @@ def _kane(x, u, p):
     # Tension from the probe's Eq. 9: m_p a_P = F_external + T.
     tx = m_p * (q0 + apx) - probe_x
     ty = m_p * (Rp * q1 + apy) - probe_y
-    return q0, q1, q2, q3, tx, ty
+    return q0, q1, q2, q3, tx, ty, tx * ct + ty * st
 
 
 @njit(cache=True)
@@ -436,7 +440,7 @@ def accelerations(x, u, p, qdd):
 
     Returns the force of the tether on the probe at A, ``(T_x, T_y)`` in N (LVLH).
     """
-    q0, q1, q2, q3, tx, ty = _kane(x, u, p)
+    q0, q1, q2, q3, tx, ty, _ = _kane(x, u, p)
     qdd[Q_R] = q0
     qdd[Q_PHI] = q1
     qdd[Q_THETA_T] = q2
@@ -450,7 +454,7 @@ def derivatives(x, u, p, out):
 
     The tension is the component of the tether's force on the probe along ``b1`` (positive: taut).
     """
-    q0, q1, q2, q3, tx, ty = _kane(x, u, p)
+    q0, q1, q2, q3, _, _, tension = _kane(x, u, p)
     out[R] = x[R_DOT]
     out[THETA_T] = x[THETA_T_DOT]
     out[THETA_P] = x[THETA_P_DOT]
@@ -459,7 +463,7 @@ def derivatives(x, u, p, out):
     out[PHI_DOT] = q1
     out[THETA_T_DOT] = q2
     out[THETA_P_DOT] = q3
-    return tx * np.cos(x[THETA_T]) + ty * np.sin(x[THETA_T])
+    return tension
 
 
 @njit(cache=True)
