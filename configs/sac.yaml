@@ -1,0 +1,18 @@
+# SAC on AtmoTether-v0, rl-baselines3-zoo format (see agents/config.py for what is accepted).
+# Train: python -m scripts.train --config configs/sac.yaml --seed 0
+AtmoTether-v0:
+  n_timesteps: !!float 1.5e6
+  policy: MlpPolicy
+  n_envs: 8
+  normalize: {norm_obs: true, norm_reward: false}
+  env_kwargs: {}
+  learning_rate: lin_7.3e-4
+  buffer_size: 300000
+  batch_size: 256
+  learning_starts: 10000
+  gamma: 0.995
+  tau: 0.01
+  train_freq: 1
+  gradient_steps: 2
+  ent_coef: auto
+  policy_kwargs: {net_arch: [128, 128]}
