@@ -70,6 +70,10 @@ EPISODE_COLUMNS = (
 def _run_group(task: tuple[str, list[EpisodeSpec]]) -> list[dict[str, Any]]:
     """Run one agent on episodes that share their environment keywords (one env and agent per group)."""
     agent_name, specs = task
+    if agent_name != "lqr":
+        import torch
+
+        torch.set_num_threads(1)  # one per worker process: several would oversubscribe the cores
     env = gym.make(ENV_ID, **specs[0].env_kwargs)
     agent = make_agent(agent_name, env)
     out = []

@@ -48,7 +48,10 @@ def test_lqr_needs_the_tether_env():
         LQRAgent(gym.make("CartPole-v1"))
 
 
-def test_unavailable_agents_say_so():
+def test_unavailable_agents_say_so(monkeypatch, tmp_path):
+    import agents
+
+    monkeypatch.setattr(agents, "MODELS_DIR", tmp_path)
     env = gym.make("AtmoTether-v0")
     with pytest.raises(FileNotFoundError, match="no trained model is shipped"):
         make_agent("ppo", env)

@@ -1,0 +1,24 @@
+AtmoTether-v0:
+  n_timesteps: 12000000.0
+  policy: MlpPolicy
+  n_envs: 32
+  normalize:
+    norm_obs: true
+    norm_reward: true
+    gamma: 0.999
+  env_kwargs: {}
+  n_steps: 256
+  batch_size: 2048
+  n_epochs: 10
+  gamma: 0.999
+  gae_lambda: 0.98
+  learning_rate: lin_2e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  max_grad_norm: 0.5
+  policy_kwargs:
+    net_arch:
+    - 64
+    - 64
+    activation_fn: tanh
+    log_std_init: -2.5

@@ -1,0 +1,199 @@
+"""Training from the zoo-format configs: validation, tiny runs, determinism, resume, save/load/predict."""
+
+import copy
+import csv
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from agents.config import load_config, parse_config
+from agents.sb3 import SB3Agent
+from scripts import train
+
+ENV = "AtmoTether-v0"
+
+
+def _raw(algorithm: str) -> dict:
+    return yaml.safe_load(open(f"configs/{algorithm}.yaml"))
+
+
+def _tiny_config(tmp_path, algorithm: str, **changes) -> str:
+    raw = _raw(algorithm)
+    raw[ENV].update(changes)
+    path = tmp_path / f"{algorithm}.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return str(path)
+
+
+TINY = {
+    "ppo": {"n_envs": 4, "n_steps": 128, "batch_size": 256, "n_epochs": 2, "env_kwargs": {"episode_duration_s": 100.0}},
+    "sac": {
+        "n_envs": 2,
+        "learning_starts": 200,
+        "buffer_size": 5000,
+        "batch_size": 64,
+        "env_kwargs": {"episode_duration_s": 100.0},
+    },
+}
+
+
+def _train(tmp_path, algorithm: str, out: str = "runs", timesteps: int = 1024, seed: int = 0):
+    cfg = _tiny_config(tmp_path, algorithm, **TINY[algorithm])
+    return train.main(
+        [
+            "--config",
+            cfg,
+            "--out",
+            str(tmp_path / out),
+            "--timesteps",
+            str(timesteps),
+            "--seed",
+            str(seed),
+            "--eval-freq",
+            "512",
+            "--eval-episodes",
+            "2",
+            "--checkpoint-freq",
+            "512",
+            "--no-progress",
+        ]
+    )
+
+
+@pytest.mark.parametrize("algorithm", ["ppo", "sac"])
+def test_shipped_configs_validate(algorithm):
+    cfg = load_config(f"configs/{algorithm}.yaml")
+    assert cfg.algorithm == algorithm and cfg.n_timesteps > 0
+    assert callable(cfg.algorithm_kwargs()["learning_rate"])  # lin_ schedule resolved
+
+
+@pytest.mark.parametrize(
+    ("change", "pattern"),
+    [
+        ({"n_stepz": 128}, r"unknown key\(s\) \['n_stepz'\]"),
+        ({"policy_kwargs": "dict(net_arch=[64])"}, "must be a mapping"),
+        ({"policy_kwargs": {"activation_fn": "swish"}}, "activation_fn = 'swish'"),
+        ({"policy_kwargs": {"features": 3}}, r"unknown policy_kwargs key\(s\) \['features'\]"),
+        ({"learning_rate": "cos_3e-4"}, "learning_rate = 'cos_3e-4'"),
+        ({"learning_rate": "lin_x"}, "'lin_' must be followed by a number"),
+        ({"seed": 3}, "set by the training script"),
+        ({"env_kwargs": {"tether_len": 3}}, "env_kwargs: .*unknown keyword"),
+        ({"env_kwargs": {"tether_length_km": 10.0}}, "tether_length_km = 10.0"),
+        ({"normalize": {"norm_obsv": True}}, r"unknown normalize key\(s\)"),
+        ({"n_envs": 0}, "n_envs = 0"),
+        ({"policy": "CnnPolicy"}, "policy = 'CnnPolicy'"),
+    ],
+)
+def test_config_errors_name_the_key(change, pattern):
+    raw = _raw("ppo")
+    raw[ENV].update(change)
+    with pytest.raises(ValueError, match=pattern):
+        parse_config(raw, "ppo")
+
+
+def test_config_needs_the_env_id_at_the_top():
+    with pytest.raises(ValueError, match="must map exactly 'AtmoTether-v0'"):
+        parse_config({"CartPole-v1": {}}, "ppo")
+
+
+@pytest.mark.parametrize("algorithm", ["ppo", "sac"])
+def test_tiny_training_run_saves_loads_and_predicts(tmp_path, algorithm):
+    run = _train(tmp_path, algorithm)
+    for name in ("model.zip", "vecnormalize.pkl", "config.yaml", "run.json", "learning_curve.csv"):
+        assert (run / name).exists(), name
+    info = json.loads((run / "run.json").read_text())
+    assert info["seed"] == 0 and info["algorithm"] == algorithm and "git_commit" in info and info["wall_s"] > 0
+    assert (run / "checkpoints" / "latest.json").exists()
+    assert any((run / "tb").iterdir())
+    agent = SB3Agent(run)
+    from tether_env.envs.sb3 import AtmoTetherSB3VecEnv
+
+    venv = AtmoTetherSB3VecEnv(3)
+    obs = venv.reset()
+    action, _ = agent.predict(obs)
+    assert action.shape == (3, 1) and np.all(np.abs(action) <= 1.0)
+    direct, _ = agent.model.predict(agent.normalize(obs), deterministic=True)
+    assert np.array_equal(action, direct)
+
+
+def _curve(run):
+    with (run / "learning_curve.csv").open() as fh:
+        return [(r["timesteps"], r["mean_eval_return"]) for r in csv.DictReader(fh)]
+
+
+def test_same_seed_same_learning_curve(tmp_path):
+    a = _train(tmp_path, "ppo", out="a")
+    b = _train(tmp_path, "ppo", out="b")
+    c = _train(tmp_path, "ppo", out="c", seed=1)
+    assert _curve(a) == _curve(b) and len(_curve(a)) >= 2
+    assert _curve(a) != _curve(c)
+
+
+def test_resume_continues_from_the_last_checkpoint(tmp_path):
+    run = _train(tmp_path, "ppo")
+    done = json.loads((run / "run.json").read_text())["timesteps_done"]
+    raw = yaml.safe_load((run / "config.yaml").read_text())
+    raw[ENV]["n_timesteps"] = 2 * done
+    (run / "config.yaml").write_text(yaml.safe_dump(raw))
+    train.main(["--resume", str(run), "--eval-freq", "512", "--eval-episodes", "2", "--no-progress"])
+    assert json.loads((run / "run.json").read_text())["timesteps_done"] >= 2 * done
+    steps = [int(t) for t, _ in _curve(run)]
+    assert steps == sorted(steps) and steps[-1] >= 2 * done
+
+
+def test_existing_run_is_not_overwritten(tmp_path):
+    _train(tmp_path, "ppo")
+    with pytest.raises(SystemExit):
+        _train(tmp_path, "ppo")
+
+
+def test_config_saved_in_the_run_is_the_resolved_one(tmp_path):
+    run = _train(tmp_path, "ppo", timesteps=777)
+    saved = yaml.safe_load((run / "config.yaml").read_text())
+    expected = copy.deepcopy(_raw("ppo"))
+    expected[ENV].update(TINY["ppo"], n_timesteps=777)
+    assert saved == expected
+
+
+def test_ship_and_compare_a_trained_policy(tmp_path, monkeypatch):
+    import agents
+    from agents import make_agent
+    from scripts import compare, ship
+
+    monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
+    run = _train(tmp_path, "ppo")
+    ship.main([str(run)])
+    import gymnasium as gym
+
+    env = gym.make(ENV)
+    agent = make_agent("ppo", env)
+    obs, _ = env.reset(seed=0)
+    assert env.action_space.contains(agent.predict(obs)[0])
+    report = compare.main(["--out", str(tmp_path / "cmp"), "--agents", "ppo", "--lqr-episodes", "2"])
+    assert len(report["gains"]["ppo"]["K"]) == 7 and len(report["gains"]["ppo"]["closed_loop_eigenvalues"]) == 8
+    assert report["gains"]["lqr"]["closed_loop_stable"]
+    assert (tmp_path / "cmp" / "learning_curves.png").exists()
+
+
+@pytest.mark.parametrize("name", ["ppo", "sac"])
+def test_shipped_models_load_and_act(name):
+    import gymnasium as gym
+
+    import agents
+    from agents import make_agent
+
+    folder = agents.MODELS_DIR / name
+    for file in ("model.zip", "vecnormalize.pkl", "config.yaml", "run.json", "learning_curve.csv"):
+        assert (folder / file).exists(), file
+    env = gym.make(ENV, scenario="paper-fig10")
+    agent = make_agent(name, env)
+    obs, _ = env.reset(seed=0)
+    for _ in range(20):
+        action, _ = agent.predict(obs)
+        assert env.action_space.contains(action)
+        obs, _, terminated, _, _ = env.step(action)
+        assert not terminated
+    shipped = yaml.safe_load((folder / "config.yaml").read_text())
+    assert shipped == _raw(name)  # the shipped model was trained from configs/<name>.yaml as it is
