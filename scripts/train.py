@@ -7,9 +7,10 @@ The run directory (``OUT/<algo>_s<seed>``) holds the resolved ``config.yaml``, `
 commit, package versions, command, wall time), TensorBoard logs (``tb/``), checkpoints written atomically
 (``checkpoints/``: the model, the VecNormalize statistics and, for SAC, the replay buffer),
 ``learning_curve.csv`` (timesteps, wall-clock seconds, mean evaluation return), the best model by
-evaluation (``best/``) and the final ``model.zip`` with ``vecnormalize.pkl``. Ctrl-C saves a checkpoint
-before exiting. Training uses the batched :class:`~tether_env.envs.sb3.AtmoTetherSB3VecEnv`, evaluation a
-separate one on its own seeds, and torch on one thread (faster on this CPU: see the benchmark).
+evaluation with its statistics (``best/``) and the final ``model.zip`` with ``vecnormalize.pkl``.
+Ctrl-C saves a checkpoint before exiting. Training uses the batched
+:class:`~tether_env.envs.sb3.AtmoTetherSB3VecEnv`, evaluation a separate one on its own seeds, and torch on
+one thread (faster on this CPU: see the benchmark).
 """
 
 from __future__ import annotations
@@ -87,6 +88,21 @@ class CheckpointEvery(BaseCallback):
         if self.num_timesteps >= self._next:
             save_checkpoint(self.model, self.run)
             self._next = self.num_timesteps + self.every
+        return True
+
+
+class SaveNormalizationWithBest(BaseCallback):
+    """Saves the VecNormalize statistics beside each new best model, so that ``best/`` is usable alone."""
+
+    def __init__(self, run: Path) -> None:
+        super().__init__()
+        self.run = run
+
+    def _on_step(self) -> bool:
+        venv = self.model.get_env()
+        if isinstance(venv, VecNormalize):
+            (self.run / "best").mkdir(parents=True, exist_ok=True)
+            _atomic(venv.save, self.run / "best" / "vecnormalize.pkl")
         return True
 
 
@@ -170,6 +186,7 @@ def train(
         best_model_save_path=str(run / "best"),
         log_path=str(run / "eval"),
         deterministic=True,
+        callback_on_new_best=SaveNormalizationWithBest(run),
         callback_after_eval=LearningCurve(run / "learning_curve.csv", wall_offset),
         verbose=0,
     )
