@@ -67,13 +67,15 @@ def policy_gain(agent: Any, lam_eq: float) -> dict[str, Any]:
 
 
 def closed_loop_eigenvalues(lm: Any, K: np.ndarray, a: float, period_s: float) -> np.ndarray:
-    """Continuous equivalents of the sampled loop ``lambda_k = -K dx_k + a lambda_(k-1)`` on the linear model."""
+    """Continuous equivalents of the sampled loop ``lambda_k = -K dx_k + a lambda_(k-1)`` on the linear model
+    (poles at z = 0, which have none, are left out)."""
     phi, gamma = zoh(lm.A, lm.B[:, [LAMBDA]], period_s)
     J = -np.asarray(K)[None, :]
     top = np.hstack([phi + gamma @ J, gamma * a])
     bottom = np.hstack([J, [[a]]])
-    z = np.linalg.eigvals(np.vstack([top, bottom]))
-    return np.log(z.astype(complex)) / period_s
+    z = np.linalg.eigvals(np.vstack([top, bottom])).astype(complex)
+    z = z[np.abs(z) > 1e-12]  # a policy blind to the previous lambda leaves that state a pole at z = 0
+    return np.log(z) / period_s
 
 
 def _curve(path: Path) -> dict[str, np.ndarray]:
