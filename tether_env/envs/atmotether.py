@@ -65,8 +65,8 @@ The plate mode has a 2.8 s period (2.2 rad/s): a 0.5 s control period gives 5.6 
 for a sampled loop to damp it (the reference LQR places the plate poles at 2 rad/s), while keeping episodes
 short. RK4 substeps of 0.1 s (5 per period, omega h = 0.22 for the plate) keep the integration error far
 below the physics: over a whole LQR episode the altitude stays within 8 m of a run with 20 substeps, and in
-vacuum the energy drifts by 1e-9 per orbit. The reference LQR settles a +10 km offset to within 1 km in about 500 s,
-so a 1500 s episode (3000 steps) holds the settled probe for twice as long as the recovery takes.
+vacuum the energy drifts by 1e-10 per orbit. The reference LQR settles a +10 km offset to within 1 km in
+about 500 s, so a 1500 s episode (3000 steps) holds the settled probe for twice as long as the recovery takes.
 
 ## Arguments
 
