@@ -1,6 +1,6 @@
 """The task's step in compiled form: integrate, observe, reward, terminate, for one environment or a batch.
 
-One function, :func:`_step_one`, defines the observation, the reward and the termination test of
+One function, :func:`step_single`, defines the observation, the reward and the termination test of
 AtmoTether-v0 (the formulas are documented in :mod:`tether_env.envs.atmotether`); the single environment,
 the Gymnasium vector environment and the Stable-Baselines3 VecEnv all call it, so they cannot drift apart.
 The physics is :func:`tether_env.physics.core.rk4_inplace`.
@@ -61,7 +61,7 @@ def reward(x, lam, x_eq, lam_eq):
 
 
 @njit(cache=True)
-def _step_one(x, u, p, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, obs):
+def step_single(x, u, p, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, obs):
     """Advance one environment by one control period in place.
 
     Returns (tension N, reward, reason code, dynamic pressure Pa).
@@ -74,14 +74,8 @@ def _step_one(x, u, p, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, ob
 
 
 @njit(cache=True)
-def step_single(x, u, p, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, obs):
-    """:func:`_step_one` for the single environment."""
-    return _step_one(x, u, p, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, obs)
-
-
-@njit(cache=True)
 def _step_row(i, X, U, P, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, OBS, tension, rewards, reasons, q):
-    t, r, c, qi = _step_one(X[i], U[i], P[i], dt, n_sub, work[i], x_eq, obs_scale, lam_eq, max_error_m, OBS[i])
+    t, r, c, qi = step_single(X[i], U[i], P[i], dt, n_sub, work[i], x_eq, obs_scale, lam_eq, max_error_m, OBS[i])
     tension[i] = t
     rewards[i] = r
     reasons[i] = c
@@ -92,7 +86,7 @@ def _step_row(i, X, U, P, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m,
 def step_batch(
     active, X, U, P, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, OBS, tension, rewards, reasons, q
 ):
-    """:func:`_step_one` for the rows of a batch where ``active`` is true, rows in parallel."""
+    """:func:`step_single` for the rows of a batch where ``active`` is true, rows in parallel."""
     for i in prange(X.shape[0]):
         if active[i]:
             _step_row(
