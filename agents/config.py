@@ -10,6 +10,8 @@ A config maps the environment id to its hyperparameters::
       env_kwargs: {}
       policy_kwargs: {net_arch: [64, 64], activation_fn: tanh}
       learning_rate: lin_3e-4
+      altitude_potential: 100  # this project's additions: reward shaping in training (agents/shaping.py)
+      plate_potential: 50
       ...                      # any keyword of the algorithm's constructor
 
 Nothing is ever evaluated: ``policy_kwargs`` is a mapping (``activation_fn`` is a name from
@@ -38,6 +40,8 @@ NORMALIZE_KEYS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma",
 POLICY_KWARGS = ("net_arch", "activation_fn", "log_std_init", "ortho_init", "squash_output")
 SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf")
 _ZOO_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "policy_kwargs")
+_PROJECT_KEYS = ("altitude_potential", "plate_potential")  # keys of this project beyond the zoo's
+_CONFIG_KEYS = (*_ZOO_KEYS, *_PROJECT_KEYS)
 _RESERVED = ("env", "seed", "verbose", "tensorboard_log", "device", "_init_setup_model")
 
 
@@ -72,6 +76,8 @@ class TrainConfig:
     env_kwargs: keywords of ``gym.make("AtmoTether-v0", ...)``.
     policy_kwargs: policy keywords as given (``activation_fn`` still a name).
     hyperparams: the algorithm's other keywords as given (schedules still strings).
+    altitude_potential, plate_potential: weights of the training-only reward shaping
+        (:mod:`agents.shaping`); 0: none.
     raw: the config mapping as read, for saving beside a run.
     """
 
@@ -82,7 +88,16 @@ class TrainConfig:
     env_kwargs: dict[str, Any]
     policy_kwargs: dict[str, Any]
     hyperparams: dict[str, Any]
+    altitude_potential: float
+    plate_potential: float
     raw: dict[str, Any] = field(repr=False)
+
+    @property
+    def gamma(self) -> float:
+        """The discount factor the algorithm will use (its constructor's default unless set)."""
+        if "gamma" in self.hyperparams:
+            return float(self.hyperparams["gamma"])
+        return float(inspect.signature(algorithm_class(self.algorithm).__init__).parameters["gamma"].default)
 
     def algorithm_kwargs(self) -> dict[str, Any]:
         """Keywords for the SB3 constructor: schedules and activation functions resolved."""
@@ -145,9 +160,9 @@ def parse_config(raw: Any, algorithm: str) -> TrainConfig:
     if reserved:
         raise ValueError(f"{reserved} are set by the training script (--seed, --out), not by the config")
     accepted = set(inspect.signature(cls.__init__).parameters) - {"self", "policy", *_RESERVED}
-    unknown = sorted(set(params) - set(_ZOO_KEYS) - accepted)
+    unknown = sorted(set(params) - set(_CONFIG_KEYS) - accepted)
     if unknown:
-        raise ValueError(f"unknown key(s) {unknown} for {algorithm}; known: {sorted(set(_ZOO_KEYS) | accepted)}")
+        raise ValueError(f"unknown key(s) {unknown} for {algorithm}; known: {sorted(set(_CONFIG_KEYS) | accepted)}")
 
     n_timesteps = params.get("n_timesteps")
     if isinstance(n_timesteps, bool) or not isinstance(n_timesteps, (int, float)) or not n_timesteps >= 1:
@@ -177,7 +192,15 @@ def parse_config(raw: Any, algorithm: str) -> TrainConfig:
     except TypeError as err:
         raise ValueError(f"env_kwargs: {err}") from None
     policy_kwargs = _check_policy_kwargs(params.get("policy_kwargs") or {})
-    hyperparams = {k: v for k, v in params.items() if k not in _ZOO_KEYS}
+    potentials = {}
+    for key in ("altitude_potential", "plate_potential"):
+        value = params.get(key, 0.0)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{key} = {value!r} must be a number >= 0")
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"{key} = {value!r} is outside the allowed range [0, inf)")
+        potentials[key] = float(value)
+    hyperparams = {k: v for k, v in params.items() if k not in _CONFIG_KEYS}
     for key in SCHEDULE_KEYS:
         if key in hyperparams:
             _check_schedule(key, hyperparams[key])
@@ -192,6 +215,7 @@ def parse_config(raw: Any, algorithm: str) -> TrainConfig:
         env_kwargs=dict(env_kwargs),
         policy_kwargs=policy_kwargs,
         hyperparams=hyperparams,
+        **potentials,
         raw=raw,
     )
 

@@ -22,10 +22,8 @@ from numpy.typing import NDArray
 
 from tether_env.analysis.linearize import linearize
 from tether_env.analysis.lqr import PAPER_Q, PAPER_R, SLOW_STATES, SampledDesign, design_two_time_scale
-from tether_env.envs.atmotether import N_OBS, AtmoTetherTask, state_deviation
+from tether_env.envs.atmotether import N_OBS, AtmoTetherTask, slew_limited, state_deviation
 from tether_env.physics.params import check_range
-
-PREVIOUS_ACTION = N_OBS - 1  # observation index of the lambda applied at the previous step
 
 
 class LQRAgent:
@@ -79,9 +77,7 @@ class LQRAgent:
         if obs.shape[-1] != N_OBS:
             raise ValueError(f"observation must have {N_OBS} entries in its last axis, got shape {obs.shape}")
         lam = self.equilibrium.lam + self.design.delta_lambda(state_deviation(obs))
-        previous = obs[..., PREVIOUS_ACTION]
-        lam = np.clip(lam, previous - self.max_step, previous + self.max_step)
-        return np.clip(lam, -1.0, 1.0)[..., None].astype(np.float32)
+        return slew_limited(lam[..., None], obs, self.max_step)
 
     def predict(
         self,

@@ -1,11 +1,12 @@
 # PPO on AtmoTether-v0, rl-baselines3-zoo format (see agents/config.py for what is accepted).
 # Train: python -m scripts.train --config configs/ppo.yaml --seed 0
 AtmoTether-v0:
-  n_timesteps: !!float 1.2e7
+  n_timesteps: !!float 2.4e7
   policy: MlpPolicy
   n_envs: 32
   normalize: {norm_obs: true, norm_reward: true, gamma: 0.999}
-  env_kwargs: {}
+  env_kwargs: {action_rate_limit_per_s: 0.1}  # the LQR agent's slew limit; the agent keeps it
+  altitude_potential: 100  # training-only potential-based shaping, agents/shaping.py
   n_steps: 256
   batch_size: 2048
   n_epochs: 10

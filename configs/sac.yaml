@@ -5,7 +5,8 @@ AtmoTether-v0:
   policy: MlpPolicy
   n_envs: 8
   normalize: {norm_obs: true, norm_reward: false}
-  env_kwargs: {}
+  env_kwargs: {action_rate_limit_per_s: 0.1}  # the LQR agent's slew limit; the agent keeps it
+  altitude_potential: 100  # training-only potential-based shaping, agents/shaping.py
   learning_rate: lin_7.3e-4
   buffer_size: 300000
   batch_size: 256

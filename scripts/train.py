@@ -32,6 +32,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalC
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
 from agents.config import TrainConfig, algorithm_class, load_config, parse_config
+from agents.shaping import PotentialShaping
 from scripts.provenance import git_commit, package_versions
 from tether_env.envs.sb3 import AtmoTetherSB3VecEnv
 
@@ -42,8 +43,21 @@ EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes never share seeds with train
 
 
 def make_env(cfg: TrainConfig, n_envs: int, seed: int, training: bool) -> VecEnv:
-    """The batched VecEnv with VecMonitor and, if the config asks, VecNormalize."""
-    venv: VecEnv = VecMonitor(AtmoTetherSB3VecEnv(n_envs, **cfg.env_kwargs))
+    """The batched VecEnv with VecMonitor (the task's own returns), for training the reward shaping if the
+    config asks, and VecNormalize if the config asks."""
+    base = AtmoTetherSB3VecEnv(n_envs, **cfg.env_kwargs)
+    venv: VecEnv = VecMonitor(base)
+    if cfg.altitude_potential > 0 or cfg.plate_potential > 0:
+        # The evaluation env gets the wrapper too, with no potential: SB3 syncs the VecNormalize statistics
+        # by walking both wrapper chains side by side, so they must have the same layers.
+        scale = 1.0 if training else 0.0
+        venv = PotentialShaping(
+            venv,
+            scale * cfg.altitude_potential,
+            scale * cfg.plate_potential,
+            cfg.gamma,
+            base.task.config.max_altitude_error_km,
+        )
     venv.seed(seed)
     if cfg.normalize is not None:
         options = dict(cfg.normalize)

@@ -1,5 +1,6 @@
 """AtmoTether-v0 as a Gymnasium environment."""
 
+import math
 import pickle
 import warnings
 
@@ -121,6 +122,14 @@ def test_out_of_range_actions_saturate_and_bad_shapes_raise(env):
     assert info["lambda_applied"] == 1.0
     with pytest.raises(ValueError, match="one value"):
         env.step(np.array([0.1, 0.2], np.float32))
+
+
+@pytest.mark.parametrize("offset_km", [-30.0, 30.0])
+def test_every_allowed_offset_starts(offset_km):
+    """At +30 km on the bulge's thin side no pitch balance exists: the plate starts untrimmed, no error."""
+    env = gym.make("AtmoTether-v0", bulge_amplitude=0.9, bulge_apex_longitude_rad=math.pi)
+    obs, info = env.reset(seed=0, options={"altitude_offset_km": offset_km})
+    assert np.all(np.isfinite(obs)) and info["altitude_error_km"] == pytest.approx(offset_km)
 
 
 def test_rate_limit():

@@ -201,3 +201,76 @@ def test_shipped_models_load_and_act(name):
     assert np.std(actions) > 0.0  # it reacts to what it observes
     shipped = yaml.safe_load((folder / "config.yaml").read_text())
     assert shipped == _raw(name)  # the shipped model was trained from configs/<name>.yaml as it is
+
+
+def test_altitude_potential_is_validated():
+    raw = _raw("ppo")
+    raw[ENV]["altitude_potential"] = -1.0
+    with pytest.raises(ValueError, match=r"altitude_potential = -1.0 is outside the allowed range"):
+        parse_config(raw, "ppo")
+    raw[ENV]["altitude_potential"] = "100"
+    with pytest.raises(ValueError, match="altitude_potential = '100' must be a number"):
+        parse_config(raw, "ppo")
+
+
+@pytest.mark.parametrize("weight", [0.0, 50.0])
+def test_shaping_adds_a_telescoping_potential(weight):
+    """With gamma = 1 the shaped minus the task's rewards of an episode sum to Phi(s_T) - Phi(s_0) when the
+    time limit cuts it and to -Phi(s_0) when it terminates: the shaping cannot change which policy is best."""
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    from agents.shaping import PotentialShaping
+    from tether_env.envs.sb3 import AtmoTetherSB3VecEnv
+
+    class Recorder(VecEnvWrapper):
+        def reset(self):
+            return self.venv.reset()
+
+        def step_wait(self):
+            obs, self.rewards, dones, infos = self.venv.step_wait()
+            return obs, self.rewards.copy(), dones, infos
+
+    n = 6
+    base = Recorder(
+        AtmoTetherSB3VecEnv(n, episode_duration_s=20.0, altitude_offset_km=30.0, max_altitude_error_km=25.0)
+    )
+    venv = PotentialShaping(base, weight, weight, gamma=1.0, max_error_km=25.0)
+    venv.seed(3)
+    obs = venv.reset()
+    start = venv.potential(obs)
+    added = np.zeros(n)
+    rng = np.random.default_rng(0)
+    ended = {"truncated": 0, "terminated": 0}
+    for _ in range(200):
+        venv.step_async(rng.uniform(0.45, 0.55, size=(n, 1)).astype(np.float32))
+        obs, shaped, dones, infos = venv.step_wait()
+        added += shaped.astype(np.float64) - base.rewards
+        for i in np.flatnonzero(dones):
+            truncated = infos[i]["TimeLimit.truncated"]
+            end = venv.potential(infos[i]["terminal_observation"][None])[0] if truncated else 0.0
+            np.testing.assert_allclose(added[i], end - start[i], atol=1e-3 * max(weight, 1.0))
+            ended["truncated" if truncated else "terminated"] += 1
+            added[i], start[i] = 0.0, venv.potential(obs[i][None])[0]
+    assert ended["truncated"] > 0 and ended["terminated"] > 0
+    if weight == 0.0:
+        assert np.all(added == 0.0)
+
+
+def test_sb3_agent_applies_the_slew_limit_it_was_trained_with(tmp_path):
+    import shutil
+
+    run = _train(tmp_path, "ppo")
+    limited = tmp_path / "limited"
+    shutil.copytree(run, limited)
+    raw = yaml.safe_load((limited / "config.yaml").read_text())
+    raw[ENV]["env_kwargs"] = {"action_rate_limit_per_s": 0.02}
+    (limited / "config.yaml").write_text(yaml.safe_dump(raw))
+    free, slewed = SB3Agent(run), SB3Agent(limited)
+    assert free.max_step is None and slewed.max_step == pytest.approx(0.01)
+    obs = np.zeros((64, 10), dtype=np.float32)
+    obs[:, 0] = np.linspace(-5, 5, 64)  # altitude errors from -50 to +50 km
+    obs[:, 9] = 0.5
+    a_free, _ = free.predict(obs)
+    a_slewed, _ = slewed.predict(obs)
+    assert np.all(np.abs(a_slewed - 0.5) <= 0.01 + 1e-6)
+    np.testing.assert_allclose(a_slewed, np.clip(a_free, 0.49, 0.51), atol=1e-6)

@@ -46,9 +46,10 @@ less control effort earns more: the evaluation's altitude metrics and the return
 The equilibrium (300 km tether, lambda = 0.5, thrust held) plus a probe altitude offset drawn uniformly in
 ``+/-altitude_offset_km`` (the whole rigid system moves with the probe, as in the paper's Fig. 10), with
 the plate trimmed to pitch balance at the displaced altitude (without the trim, a deep offset slackens the
-tether within a second whatever the controller does), then attitude perturbations uniform in
-``+/-attitude_perturbation_rad`` on theta_t and theta_p and a pitch rate
-uniform in ``+/-pitch_rate_perturbation_rad_s``. The bulge apex longitude is uniform in [0, 2 pi) unless
+tether within a second whatever the controller does; where the air is too thin for any balance, far above
+the equilibrium on the bulge's thin side, the plate keeps the equilibrium attitude), then attitude
+perturbations uniform in ``+/-attitude_perturbation_rad`` on theta_t and theta_p and a pitch rate uniform
+in ``+/-pitch_rate_perturbation_rad_s``. The bulge apex longitude is uniform in [0, 2 pi) unless
 fixed. All randomness comes from ``self.np_random``.
 
 ## Episode end
@@ -110,6 +111,7 @@ terminated.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass, fields
 from typing import Any, ClassVar
@@ -119,7 +121,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from tether_env.analysis.equilibrium import Equilibrium, equilibrium_at, trim_attitude
+from tether_env.analysis.equilibrium import Equilibrium, EquilibriumError, equilibrium_at, trim_attitude
 from tether_env.envs import kernels
 from tether_env.physics import core
 from tether_env.physics.model import pack_params, packed_point_positions, with_bulge
@@ -134,6 +136,7 @@ SCENARIOS = {
 #: Scales (SI) that bring the 7 state deviations to order one; see the observation table.
 OBSERVATION_SCALE = np.array([10e3, 0.05, 0.3, 50.0, 4e-6, 1e-4, 0.5])
 N_OBS = N_LINEAR_STATE + 3
+PREVIOUS_LAMBDA = N_OBS - 1  # observation index of the lambda applied at the previous step
 
 _RESET_OPTIONS = ("altitude_offset_km", "bulge_amplitude", "bulge_apex_longitude_rad", "plant_overrides")
 
@@ -292,7 +295,10 @@ class AtmoTetherTask:
         if not scenario:
             # Trim the plate for the displaced altitude: a probe that drifted off its equilibrium altitude
             # would have pitched to balance there. (The paper's Fig. 10 scenario moves the altitude alone.)
-            x[THETA_P] = trim_attitude(x, self.inputs(eq.lam), p)
+            # High above the equilibrium, in the bulge's thin side, the air may be too thin for any pitch
+            # balance: the plate then starts at the equilibrium attitude, as in the paper's scenarios.
+            with contextlib.suppress(EquilibriumError):
+                x[THETA_P] = trim_attitude(x, self.inputs(eq.lam), p)
         x[THETA_T] += d_tt
         x[THETA_P] += d_tp
         x[THETA_P_DOT] += d_rate
@@ -318,6 +324,15 @@ class AtmoTetherTask:
 def state_deviation(obs: NDArray) -> NDArray[np.float64]:
     """The SI state deviation (..., 7) that observations (..., 10) encode (exact inside the clip bounds)."""
     return np.asarray(obs, dtype=np.float64)[..., :N_LINEAR_STATE] * OBSERVATION_SCALE
+
+
+def slew_limited(command: NDArray, observation: NDArray, max_step: float) -> NDArray[np.float32]:
+    """Commands (..., 1) moved at most ``max_step`` from the lambda the observations (..., 10) report as
+    applied at the previous step, then saturated to [-1, 1]: the actuator model of the agents that limit
+    their own slew rate (a stateless policy can, since the previous lambda is observed)."""
+    previous = np.asarray(observation, dtype=np.float64)[..., PREVIOUS_LAMBDA : PREVIOUS_LAMBDA + 1]
+    lam = np.clip(np.asarray(command, dtype=np.float64), previous - max_step, previous + max_step)
+    return np.clip(lam, -1.0, 1.0).astype(np.float32)
 
 
 def validated_action(action: Any) -> float:
