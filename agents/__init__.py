@@ -2,6 +2,8 @@
 
 * ``lqr``: :class:`agents.lqr.LQRAgent`, the reference policy built from the environment's linearisation.
 * ``ppo``, ``sac``: Stable-Baselines3 policies trained from ``configs/``, shipped in ``agents/models/``.
+* ``LABEL=MODEL_DIR``: any other trained policy, e.g. ``mine=runs/ppo_s1`` (a run directory of
+  ``scripts/train.py``), shown as ``LABEL``.
 """
 
 from __future__ import annotations
@@ -15,8 +17,26 @@ AGENTS = ("lqr", "ppo", "sac")
 MODELS_DIR = Path(__file__).resolve().parent / "models"
 
 
+def agent_label(name: str) -> str:
+    """How an agent is shown in tables: its name, or the ``LABEL`` of ``LABEL=MODEL_DIR``."""
+    if "=" in name:
+        label, folder = name.split("=", 1)
+        if not label or not folder or label in AGENTS:
+            raise ValueError(f"agent = {name!r}: write LABEL=MODEL_DIR with a label other than {AGENTS}")
+        return label
+    if name not in AGENTS:
+        raise ValueError(f"agent = {name!r} is not one of {AGENTS} or LABEL=MODEL_DIR")
+    return name
+
+
 def make_agent(name: str, env: gym.Env) -> Any:
-    """The agent called ``name`` for ``env`` (one of :data:`AGENTS`)."""
+    """The agent called ``name`` for ``env``: one of :data:`AGENTS`, or ``LABEL=MODEL_DIR`` for a trained
+    policy in ``MODEL_DIR`` (its algorithm read from the folder's ``run.json``)."""
+    agent_label(name)
+    if "=" in name:
+        from agents.sb3 import SB3Agent
+
+        return SB3Agent(name.split("=", 1)[1])
     if name == "lqr":
         from agents.lqr import LQRAgent
 
@@ -31,4 +51,4 @@ def make_agent(name: str, env: gym.Env) -> Any:
         from agents.sb3 import SB3Agent
 
         return SB3Agent(model_dir, algorithm=name)
-    raise ValueError(f"agent = {name!r} is not one of {AGENTS}")
+    raise AssertionError(name)  # agent_label has checked the name

@@ -32,7 +32,7 @@ from tqdm import tqdm
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from agents import AGENTS, make_agent
+from agents import AGENTS, agent_label, make_agent
 from agents.evaluation import SUITES, EpisodeSpec, aggregate, paired_difference, run_episode, suite_episodes
 from scripts.provenance import git_commit, package_versions
 from tether_env import ENV_ID
@@ -79,7 +79,7 @@ def _run_group(task: tuple[str, list[EpisodeSpec]]) -> list[dict[str, Any]]:
     out = []
     for spec in specs:
         result = run_episode(env, agent, spec)
-        result["agent"] = agent_name
+        result["agent"] = agent_label(agent_name)
         out.append(result)
     env.close()
     return out
@@ -187,7 +187,9 @@ def _markdown(results: dict[str, dict[str, dict[str, Any]]], episodes: list[dict
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--agents", default="lqr", help=f"comma-separated, from {','.join(AGENTS)}")
+    parser.add_argument(
+        "--agents", default="lqr", help=f"comma-separated, from {','.join(AGENTS)} or LABEL=MODEL_DIR (a trained run)"
+    )
     parser.add_argument("--suite", default="paper", choices=[*SUITES, "all"])
     parser.add_argument("--out", type=Path, default=Path("eval"))
     parser.add_argument("--seed", type=int, default=0, help="master seed of the suites' episodes")
@@ -195,9 +197,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args(argv)
     agents = [a.strip() for a in args.agents.split(",") if a.strip()]
-    bad = [a for a in agents if a not in AGENTS]
-    if bad or not agents:
-        parser.error(f"--agents {args.agents!r}: unknown {bad}; choose from {list(AGENTS)}")
+    if not agents:
+        parser.error(f"--agents {args.agents!r}: choose from {list(AGENTS)} or LABEL=MODEL_DIR")
+    try:
+        labels = [agent_label(a) for a in agents]
+    except ValueError as err:
+        parser.error(f"--agents {args.agents!r}: {err}")
+    if len(set(labels)) != len(labels):
+        parser.error(f"--agents {args.agents!r}: every agent needs its own label")
     if args.workers < 1:
         parser.error(f"--workers {args.workers} must be at least 1")
     if args.episodes is not None and args.episodes < 1:
@@ -227,16 +234,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 for group in pool.imap_unordered(_run_group, tasks):
                     episodes += group
                     bar.update(len(group))
-    episodes.sort(key=lambda e: (suites.index(e["suite"]), agents.index(e["agent"]), e["episode"]))
+    episodes.sort(key=lambda e: (suites.index(e["suite"]), labels.index(e["agent"]), e["episode"]))
     elapsed = time.time() - start
 
     results: dict[str, dict[str, dict[str, Any]]] = {}
     for suite in suites:
         results[suite] = {}
-        for agent in agents:
+        for agent in labels:
             mine = [e for e in episodes if e["suite"] == suite and e["agent"] == agent]
             results[suite][agent] = aggregate(mine)
-            if agent != "lqr" and "lqr" in agents:
+            if agent != "lqr" and "lqr" in labels:
                 lqr = [e for e in episodes if e["suite"] == suite and e["agent"] == "lqr"]
                 results[suite][agent]["paired_return_difference_vs_lqr"] = paired_difference(mine, lqr)
     (out / "results.json").write_text(json.dumps(results, indent=1))
@@ -248,8 +255,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     figures = []
     if "paper" in suites:
         figures = _plot_paper([e for e in episodes if e["suite"] == "paper"], out)
-        for agent in agents:
-            name = f"frame_paper-fig11_{agent}.png"
+        for agent, label in zip(agents, labels, strict=True):
+            name = f"frame_paper-fig11_{label}.png"
             _render_frame(agent, "paper-fig11", out / name)
             figures.append(name)
     run = {
@@ -257,6 +264,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "seed": args.seed,
         "suites": suites,
         "agents": agents,
+        "labels": labels,
         "workers": args.workers,
         "episodes_per_random_suite": args.episodes,
         "elapsed_s": elapsed,

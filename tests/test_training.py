@@ -177,6 +177,33 @@ def test_ship_and_compare_a_trained_policy(tmp_path, monkeypatch):
     assert (tmp_path / "cmp" / "learning_curves.png").exists()
 
 
+def test_ship_chooses_among_seeds_by_their_last_training_evaluations(tmp_path, monkeypatch):
+    import agents
+    from scripts import ship
+
+    monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
+    runs = [_train(tmp_path, "ppo", seed=seed) for seed in (0, 1)]
+    scores = [ship.validation_score(run, 2) for run in runs]
+    target = ship.main([*map(str, runs), "--last", "2"])
+    best = runs[int(np.argmax(scores))]
+    assert (target / "run.json").read_text() == (best / "run.json").read_text()
+    with pytest.raises(SystemExit):
+        ship.main([str(runs[0]), str(_train(tmp_path, "sac"))])  # one algorithm at a time
+
+
+def test_evaluate_a_run_directory_beside_the_lqr(tmp_path):
+    from scripts import evaluate
+
+    run = _train(tmp_path, "ppo")
+    out = tmp_path / "eval"
+    argv = ["--agents", f"lqr,mine={run}", "--suite", "nominal", "--episodes", "2", "--workers", "1", "--out"]
+    results = evaluate.main([*argv, str(out)])
+    assert set(results["nominal"]) == {"lqr", "mine"}
+    assert "paired_return_difference_vs_lqr" in results["nominal"]["mine"]
+    with pytest.raises(SystemExit):
+        evaluate.main(["--agents", f"ppo={run}", "--out", str(out)])  # a label must not hide a shipped agent
+
+
 @pytest.mark.parametrize("name", ["ppo", "sac"])
 def test_shipped_models_load_and_act(name):
     import gymnasium as gym
