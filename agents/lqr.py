@@ -76,8 +76,13 @@ class LQRAgent:
         obs = np.asarray(observation, dtype=np.float64)
         if obs.shape[-1] != N_OBS:
             raise ValueError(f"observation must have {N_OBS} entries in its last axis, got shape {obs.shape}")
+        return slew_limited(self.command(obs), obs, self.max_step)
+
+    def command(self, observation: NDArray) -> NDArray[np.float32]:
+        """The control law's lambda before the slew limit, saturated to [-1, 1], (..., 1)."""
+        obs = np.asarray(observation, dtype=np.float64)
         lam = self.equilibrium.lam + self.design.delta_lambda(state_deviation(obs))
-        return slew_limited(lam[..., None], obs, self.max_step)
+        return np.clip(lam, -1.0, 1.0)[..., None].astype(np.float32)
 
     def predict(
         self,

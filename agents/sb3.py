@@ -89,3 +89,8 @@ class SB3Agent:
         if self.max_step is not None:
             return slew_limited(action, observation, self.max_step), state
         return np.asarray(action, dtype=np.float32), state
+
+    def command(self, observation: NDArray) -> NDArray[np.float32]:
+        """The policy's deterministic lambda command before any slew limit, (..., 1)."""
+        action, _ = self.model.predict(self.normalize(observation), deterministic=True)
+        return np.asarray(action, dtype=np.float32)

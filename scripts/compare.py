@@ -7,7 +7,8 @@ For each shipped agent (``agents/models/<name>``):
 * ``learning_curves.png``: mean evaluation return against timesteps and against wall-clock time, from the
   training run's ``learning_curve.csv``, with the LQR's mean return on the same (nominal) distribution as a
   line;
-* the policy's Jacobian at the equilibrium, by central differences through its observation normalisation,
+* the policy's Jacobian at the equilibrium, by central differences of its command (before the agents'
+  slew limit, which no linear law has) through its observation normalisation,
   written as an equivalent gain ``K`` (``delta_lambda = -K dx``, SI state of Eq. 13) beside the LQR agent's
   and the paper's continuous one, plus its sensitivity to the previous lambda (the observation's last
   entry) and its offset from trim at the equilibrium;
@@ -51,7 +52,9 @@ def policy_gain(agent: Any, lam_eq: float) -> dict[str, Any]:
     base[N_OBS - 1] = lam_eq
 
     def act(obs: np.ndarray) -> float:
-        return float(agent.predict(obs.astype(np.float32), deterministic=True)[0].reshape(-1)[0])
+        # The command before the agent's slew limit: the limit is not part of a linear law, and a command
+        # more than one step's slew away from trim would hide every gain behind it.
+        return float(agent.command(obs.astype(np.float32)).reshape(-1)[0])
 
     grad = np.empty(N_OBS)
     for i in range(N_OBS):

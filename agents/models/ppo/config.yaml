@@ -1,12 +1,14 @@
 AtmoTether-v0:
-  n_timesteps: 12000000.0
+  n_timesteps: 24000000.0
   policy: MlpPolicy
   n_envs: 32
   normalize:
     norm_obs: true
     norm_reward: true
     gamma: 0.999
-  env_kwargs: {}
+  env_kwargs:
+    action_rate_limit_per_s: 0.1
+  altitude_potential: 100
   n_steps: 256
   batch_size: 2048
   n_epochs: 10

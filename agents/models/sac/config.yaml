@@ -5,7 +5,9 @@ AtmoTether-v0:
   normalize:
     norm_obs: true
     norm_reward: false
-  env_kwargs: {}
+  env_kwargs:
+    action_rate_limit_per_s: 0.1
+  altitude_potential: 100
   learning_rate: lin_7.3e-4
   buffer_size: 300000
   batch_size: 256
