@@ -193,7 +193,7 @@ def parse_config(raw: Any, algorithm: str) -> TrainConfig:
         raise ValueError(f"env_kwargs: {err}") from None
     policy_kwargs = _check_policy_kwargs(params.get("policy_kwargs") or {})
     potentials = {}
-    for key in ("altitude_potential", "plate_potential"):
+    for key in _PROJECT_KEYS:
         value = params.get(key, 0.0)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(f"{key} = {value!r} must be a number >= 0")
