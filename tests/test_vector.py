@@ -1,5 +1,7 @@
 """The native vector environment, the SB3 VecEnv, and the batched core they share."""
 
+import re
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -129,3 +131,44 @@ def test_sb3_ppo_learns_on_the_batched_vec_env():
     assert model.num_timesteps >= 512
     action, _ = model.predict(venv.reset(), deterministic=True)
     assert action.shape == (4, 1)
+
+
+def test_sb3_env_method_reset_resets_only_the_chosen_environment():
+    venv = AtmoTetherSB3VecEnv(4)
+    venv.seed(0)
+    venv.reset()
+    for _ in range(5):
+        obs, *_ = venv.step(np.full((4, 1), 0.5, np.float32))
+    steps_before = venv.batch.steps.copy()
+    [(first, info)] = venv.env_method("reset", indices=[0])
+    assert info == {} and np.array_equal(first, venv.batch.obs[0])
+    assert venv.batch.steps.tolist() == [0, *steps_before[1:]]
+    assert np.array_equal(venv.batch.obs[1:], obs[1:])  # the others kept their episodes
+    reseeded = venv.env_method("reset", seed=11, indices=2)[0][0]
+    single = gym.make("AtmoTether-v0").reset(seed=11)[0]
+    assert np.array_equal(reseeded, single)  # environment 2 alone, reset as the single env with that seed
+    with pytest.raises(AttributeError, match="'step' is a method of the whole batch"):
+        venv.env_method("step", np.zeros((4, 1)), indices=[1])
+
+
+def test_sb3_set_attr_and_get_attr_honour_indices():
+    venv = AtmoTetherSB3VecEnv(5)
+    venv.set_attr("label", "probe", indices=[3])
+    assert venv.get_attr("label", indices=[3]) == ["probe"]
+    with pytest.raises(AttributeError):
+        venv.get_attr("label", indices=[0])
+    venv.set_attr("label", "all")
+    assert venv.get_attr("label") == ["all"] * 5
+    assert venv.get_attr("render_mode", indices=[1, 2]) == [None, None]  # shared attributes read through
+    with pytest.raises(ValueError, match="'render_mode' is shared by all 5 environments"):
+        venv.set_attr("render_mode", "rgb_array", indices=[3])
+    with pytest.raises(ValueError, match=r"indices = \[7\]: each must be an integer in \[0, 4\]"):
+        venv.get_attr("render_mode", indices=[7])
+
+
+@pytest.mark.parametrize("seed", ["3", True, 3.0, -1])
+def test_sb3_seed_rejects_what_is_not_a_non_negative_integer(seed):
+    venv = AtmoTetherSB3VecEnv(2)
+    with pytest.raises(ValueError, match=rf"seed = {re.escape(repr(seed))} must be an integer in \[0, inf\) or None"):
+        venv.seed(seed)
+    assert venv.seed(np.int64(7)) == [7, 8]

@@ -8,6 +8,12 @@ says whether the episode ended by the time limit, so that SB3 bootstraps its val
 
 ``infos[i]`` carries ``altitude_error_km`` and ``lambda_applied`` every step (more would cost a dict per
 environment per step); ``vec_env.batch`` exposes every array of the batch for diagnostics.
+
+The environments share one task, so SB3's per-environment calls work on views of single rows
+(:class:`SubEnvironment`): ``env_method("reset", indices=[0])`` resets environment 0 alone and returns its
+``(observation, info)``; ``get_attr`` and ``set_attr`` read and set an attribute of the chosen environments
+only (an attribute the whole batch shares, such as ``task``, can only be set for all of them at once).
+``seed`` takes an integer >= 0 or None; anything else (a string, a bool, a float) is a ``ValueError``.
 """
 
 from __future__ import annotations
@@ -24,6 +30,59 @@ from tether_env.envs.atmotether import AtmoTetherConfig, AtmoTetherTask
 from tether_env.envs.vector import TetherBatch
 from tether_env.physics.state import LAMBDA, R
 
+#: Names of :class:`SubEnvironment` itself, which ``set_attr`` must not replace.
+_VIEW_NAMES = ("vec_env", "index", "reset", "get_wrapper_attr")
+
+
+class SubEnvironment:
+    """Environment ``index`` of an :class:`AtmoTetherSB3VecEnv`, as SB3's ``env_method``, ``get_attr`` and
+    ``set_attr`` see it: ``reset`` acts on that row alone, attributes set here belong to it alone, and the
+    batch's shared attributes (``task``, ``render_mode``, the spaces, ...) read through.
+
+    Parameters
+    ----------
+    vec_env: the batch.
+    index: the environment's row in it.
+    """
+
+    def __init__(self, vec_env: AtmoTetherSB3VecEnv, index: int) -> None:
+        self.vec_env = vec_env
+        self.index = index
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[NDArray[np.float32], dict[str, Any]]:
+        """Start a new episode in this environment only (Gymnasium's signature); the others keep running."""
+        v, i = self.vec_env, self.index
+        if seed is not None:
+            check_seed(seed)
+            v.batch.seed([seed if j == i else None for j in range(v.num_envs)])
+        v.batch.reset_one(i, options or None)
+        return v.batch.obs[i].copy(), {}
+
+    def get_wrapper_attr(self, name: str) -> Any:
+        """The attribute ``name`` of this environment (Gymnasium's accessor)."""
+        return getattr(self, name)
+
+    def __getattr__(self, name: str) -> Any:
+        # Called only for names not set on this view: the batch's shared, non-callable attributes.
+        if name.startswith("__") or name in _VIEW_NAMES:
+            raise AttributeError(name)
+        value = getattr(self.vec_env, name)
+        if callable(value):
+            raise AttributeError(
+                f"{name!r} is a method of the whole batch, not of environment {self.index}; per-environment "
+                f"methods: ['reset', 'get_wrapper_attr']"
+            )
+        return value
+
+
+def check_seed(seed: Any) -> int:
+    """``seed`` as an int, if it is an integer >= 0 (not a string, a bool or a float)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed = {seed!r} must be an integer in [0, inf) or None")
+    return int(seed)
+
 
 class AtmoTetherSB3VecEnv(VecEnv):
     """``num_envs`` AtmoTether-v0 environments as one SB3 ``VecEnv``.
@@ -38,9 +97,20 @@ class AtmoTetherSB3VecEnv(VecEnv):
         self.task = AtmoTetherTask(AtmoTetherConfig.from_kwargs(**kwargs))
         self.batch = TetherBatch(num_envs, self.task)
         self.render_mode = None
+        self.envs = [SubEnvironment(self, i) for i in range(self.batch.num_envs)]
         super().__init__(self.batch.num_envs, self.task.observation_space, self.task.action_space)
         self._actions: NDArray | None = None
         self._started = False
+
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Seeds for the next ``reset``: ``seed + i`` for environment ``i`` (a random one if None).
+
+        :param seed: an integer >= 0, or None.
+        :return: the seed of each environment.
+        """
+        if seed is not None:
+            check_seed(seed)
+        return super().seed(None if seed is None else int(seed))
 
     def reset(self) -> NDArray[np.float32]:
         self.batch.seed(self._seeds)
@@ -82,22 +152,37 @@ class AtmoTetherSB3VecEnv(VecEnv):
         """Nothing to release: the batch lives in this process."""
 
     def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        value = getattr(self, attr_name)
-        return [value for _ in self._indices(indices)]
+        """The attribute of each chosen environment (its own if set there, else the batch's)."""
+        return [getattr(self.envs[i], attr_name) for i in self._indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        setattr(self, attr_name, value)
+        """Set the attribute on the chosen environments only; a shared one of the batch only for all."""
+        chosen = self._indices(indices)
+        if attr_name in _VIEW_NAMES:
+            raise ValueError(f"{attr_name!r} is a name of the per-environment view itself; choose another")
+        if attr_name in vars(self) or hasattr(type(self), attr_name):
+            if sorted(chosen) != list(range(self.num_envs)):
+                raise ValueError(
+                    f"{attr_name!r} is shared by all {self.num_envs} environments of the batch: set it with "
+                    f"indices=None, not indices={indices!r}"
+                )
+            setattr(self, attr_name, value)
+            return
+        for i in chosen:
+            setattr(self.envs[i], attr_name, value)
 
     def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list:
-        method = getattr(self, method_name)
-        return [method(*method_args, **method_kwargs) for _ in self._indices(indices)]
+        """Call the method on each chosen environment (see :class:`SubEnvironment`)."""
+        return [getattr(self.envs[i], method_name)(*method_args, **method_kwargs) for i in self._indices(indices)]
 
     def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
         return [False for _ in self._indices(indices)]
 
-    def _indices(self, indices: Any) -> Sequence[int]:
+    def _indices(self, indices: Any) -> list[int]:
         if indices is None:
-            return range(self.num_envs)
-        if isinstance(indices, int):
-            return [indices]
-        return list(indices)
+            return list(range(self.num_envs))
+        chosen = [indices] if isinstance(indices, (int, np.integer)) else list(indices)
+        for i in chosen:
+            if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < self.num_envs:
+                raise ValueError(f"indices = {indices!r}: each must be an integer in [0, {self.num_envs - 1}]")
+        return [int(i) for i in chosen]
