@@ -7,6 +7,15 @@ from tether_env.physics.model import state_derivative
 from tether_env.physics.params import TetherModel
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _sb3_logs_in_pytest_tmp(tmp_path_factory: pytest.TempPathFactory):
+    """SB3's logger makes a folder ``$TMPDIR/SB3-<date>`` whenever a model learns without a log folder; point it
+    into pytest's temporary directory instead (``$SB3_LOGDIR``), so that the tests leave nothing behind."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("SB3_LOGDIR", str(tmp_path_factory.mktemp("sb3_logs")))
+        yield
+
+
 @pytest.fixture(scope="session")
 def nominal() -> Equilibrium:
     """The paper's controlled case: 300 km tether, lambda = 0.5."""
