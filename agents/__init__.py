@@ -44,7 +44,9 @@ def make_agent(name: str, env: gym.Env) -> Any:
     if name in ("ppo", "sac"):
         model_dir = MODELS_DIR / name
         if not (model_dir / "model.zip").exists():
-            raise FileNotFoundError(
+            from agents.cli import MissingFileError
+
+            raise MissingFileError(
                 f"agent {name!r}: no trained model is shipped in {model_dir}; train one with "
                 f"`python -m scripts.train --config configs/{name}.yaml` and ship it with `python -m scripts.ship`"
             )

@@ -1,4 +1,4 @@
-"""Training configs in the rl-baselines3-zoo format, read with ``yaml.safe_load`` and validated.
+"""Training configs in the rl-baselines3-zoo format, read with ``yaml.safe_load`` semantics and validated.
 
 A config maps the environment id to its hyperparameters::
 
@@ -14,30 +14,45 @@ A config maps the environment id to its hyperparameters::
       plate_potential: 50
       ...                      # any keyword of the algorithm's constructor
 
+The file does not name its algorithm (the zoo keeps one file per algorithm): it is given with the config
+(``--algo`` on the command line, ``algorithm=`` here), or taken from the file's stem when that is an
+algorithm's name (``ppo.yaml``, ``sac.yaml``).
+
 Nothing is ever evaluated: ``policy_kwargs`` is a mapping (``activation_fn`` is a name from
-:data:`ACTIVATIONS`), ``lin_<x>`` is a linear schedule from ``x`` to 0, and every key is checked against the
-algorithm's constructor, the VecNormalize options and the environment's keywords. An unknown key or a bad
-value raises ``ValueError`` naming it.
+:data:`ACTIVATIONS`), ``lin_<x>`` is a linear schedule from ``x`` to 0, and every key has a rule here (its
+type and allowed range) checked against the algorithm's constructor, the VecNormalize options and the
+environment's keywords. A key given twice in one mapping, an unknown key or a bad value raises
+:class:`ConfigError` (a ``ValueError``) naming the key, the value and what is allowed.
 """
 
 from __future__ import annotations
 
+import copy
 import inspect
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import yaml
 
+from agents.cli import MissingFileError, UserError
 from tether_env import ENV_ID
 from tether_env.envs.atmotether import AtmoTetherConfig
 
 ALGORITHMS = ("ppo", "sac")
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
 NORMALIZE_KEYS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon")
-POLICY_KWARGS = ("net_arch", "activation_fn", "log_std_init", "ortho_init", "squash_output")
+#: The policy keywords a config may set, per algorithm (those of SB3's MlpPolicy that suit a YAML file).
+POLICY_KWARGS = MappingProxyType(
+    {
+        "ppo": ("net_arch", "activation_fn", "log_std_init", "ortho_init", "squash_output"),
+        "sac": ("net_arch", "activation_fn", "log_std_init"),
+    }
+)
+_NET_ARCH_KEYS = MappingProxyType({"ppo": ("pi", "vf"), "sac": ("pi", "qf")})
 SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf")
 _ZOO_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "policy_kwargs")
 _PROJECT_KEYS = ("altitude_potential", "plate_potential")  # keys of this project beyond the zoo's
@@ -45,12 +60,17 @@ _CONFIG_KEYS = (*_ZOO_KEYS, *_PROJECT_KEYS)
 _RESERVED = ("env", "seed", "verbose", "tensorboard_log", "device", "_init_setup_model")
 
 
+class ConfigError(UserError, ValueError):
+    """A config that cannot be trained; the message names the key, its value and what is allowed."""
+
+
 def algorithm_class(name: str) -> type:
+    """The SB3 class of ``name`` (one of :data:`ALGORITHMS`)."""
     from stable_baselines3 import PPO, SAC
 
     classes = {"ppo": PPO, "sac": SAC}
     if name not in classes:
-        raise ValueError(f"algorithm = {name!r} is not one of {ALGORITHMS}")
+        raise ConfigError(f"algorithm = {name!r} is not one of {ALGORITHMS}")
     return classes[name]
 
 
@@ -63,6 +83,179 @@ def linear_schedule(initial: float) -> Callable[[float], float]:
     return schedule
 
 
+# ---------------------------------------------------------------------------------------------------------
+# Rules: one per key, each raising ConfigError naming the key, the value and what is allowed.
+
+Rule = Callable[[str, Any, str], None]
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _allowed(low: float, high: float, low_open: bool) -> str:
+    lo = "(" if low_open or math.isinf(low) else "["
+    hi = ")" if math.isinf(high) else "]"
+    return f"{lo}{low:g}, {high:g}{hi}"
+
+
+def _number(low: float = -math.inf, high: float = math.inf, *, low_open: bool = False, optional: bool = False) -> Rule:
+    def rule(key: str, value: Any, algorithm: str) -> None:
+        if optional and value is None:
+            return
+        ok = _is_number(value) and math.isfinite(value) and value <= high
+        if not (ok and (value > low if low_open else value >= low)):
+            none = " or null" if optional else ""
+            raise ConfigError(f"{key} = {value!r} must be a number in {_allowed(low, high, low_open)}{none}")
+
+    return rule
+
+
+def _integer(low: int, *, also: tuple[int, ...] = ()) -> Rule:
+    def rule(key: str, value: Any, algorithm: str) -> None:
+        if value in also and isinstance(value, int) and not isinstance(value, bool):
+            return
+        if not (isinstance(value, int) and not isinstance(value, bool) and value >= low):
+            extra = "".join(f" or {a}" for a in also)
+            raise ConfigError(f"{key} = {value!r} must be an integer >= {low}{extra}")
+
+    return rule
+
+
+def _boolean(key: str, value: Any, algorithm: str) -> None:
+    if not isinstance(value, bool):
+        raise ConfigError(f"{key} = {value!r} must be true or false")
+
+
+def _null(key: str, value: Any, algorithm: str) -> None:
+    if value is not None:
+        raise ConfigError(f"{key} = {value!r}: only null is allowed (a YAML config cannot name a Python class)")
+
+
+def _mapping(key: str, value: Any, algorithm: str) -> None:
+    if value is not None and not isinstance(value, dict):
+        raise ConfigError(f"{key} = {value!r} must be a mapping or null")
+
+
+def _schedule(optional: bool = False) -> Rule:
+    def rule(key: str, value: Any, algorithm: str) -> None:
+        if optional and value is None:
+            return
+        if isinstance(value, str):
+            if not value.startswith("lin_"):
+                raise ConfigError(f"{key} = {value!r}: a string must be a linear schedule 'lin_<initial value>'")
+            try:
+                initial = float(value[4:])
+            except ValueError:
+                raise ConfigError(f"{key} = {value!r}: 'lin_' must be followed by a number") from None
+            if not (math.isfinite(initial) and initial > 0):
+                raise ConfigError(f"{key} = {value!r}: the schedule's initial value must be in (0, inf)")
+        elif not (_is_number(value) and math.isfinite(value) and value > 0):
+            none = ", null" if optional else ""
+            raise ConfigError(f"{key} = {value!r} must be a number in (0, inf), 'lin_<initial value>'{none}")
+
+    return rule
+
+
+def _positive_float(text: str) -> bool:
+    try:
+        return math.isfinite(float(text)) and float(text) > 0
+    except ValueError:
+        return False
+
+
+def _ent_coef(key: str, value: Any, algorithm: str) -> None:
+    learned = ", 'auto' or 'auto_<initial value>'" if algorithm == "sac" else ""
+    if isinstance(value, str):
+        if algorithm != "sac":
+            raise ConfigError(
+                f"{key} = {value!r}: a learned entropy coefficient ('auto') is SAC's only; {algorithm} takes a "
+                "number in [0, inf)"
+            )
+        if value == "auto" or (value.startswith("auto_") and _positive_float(value[5:])):
+            return
+    elif _is_number(value) and math.isfinite(value) and value >= 0:
+        return
+    raise ConfigError(f"{key} = {value!r} must be a number in [0, inf){learned}")
+
+
+def _target_entropy(key: str, value: Any, algorithm: str) -> None:
+    if value != "auto":
+        _number()(key, value, algorithm)
+
+
+def _train_freq(key: str, value: Any, algorithm: str) -> None:
+    if isinstance(value, list) and len(value) == 2 and value[1] == "step":
+        value = value[0]
+    if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+        raise ConfigError(
+            f"{key} = {value!r} must be an integer >= 1 or [n, 'step'] (a frequency in episodes is not "
+            "accepted: the training budget could not be kept to within a rollout)"
+        )
+
+
+_COMMON = MappingProxyType(
+    {
+        "learning_rate": _schedule(),
+        "batch_size": _integer(1),
+        "gamma": _number(0.0, 1.0, low_open=True),
+        "use_sde": _boolean,
+        "sde_sample_freq": _integer(1, also=(-1,)),
+        "stats_window_size": _integer(1),
+        "ent_coef": _ent_coef,
+    }
+)
+#: The rule of every constructor keyword, per algorithm (a test checks that none is missing).
+RULES: Mapping[str, Mapping[str, Rule]] = MappingProxyType(
+    {
+        "ppo": MappingProxyType(
+            {
+                **_COMMON,
+                "n_steps": _integer(1),
+                "n_epochs": _integer(1),
+                "gae_lambda": _number(0.0, 1.0),
+                "clip_range": _schedule(),
+                "clip_range_vf": _schedule(optional=True),
+                "normalize_advantage": _boolean,
+                "vf_coef": _number(0.0),
+                "max_grad_norm": _number(0.0, low_open=True),
+                "rollout_buffer_class": _null,
+                "rollout_buffer_kwargs": _mapping,
+                "target_kl": _number(0.0, low_open=True, optional=True),
+            }
+        ),
+        "sac": MappingProxyType(
+            {
+                **_COMMON,
+                "buffer_size": _integer(1),
+                "learning_starts": _integer(0),
+                "tau": _number(0.0, 1.0, low_open=True),
+                "train_freq": _train_freq,
+                "gradient_steps": _integer(1, also=(-1,)),
+                "action_noise": _null,
+                "replay_buffer_class": _null,
+                "replay_buffer_kwargs": _mapping,
+                "optimize_memory_usage": _boolean,
+                "n_steps": _integer(1),
+                "target_update_interval": _integer(1),
+                "target_entropy": _target_entropy,
+                "use_sde_at_warmup": _boolean,
+            }
+        ),
+    }
+)
+_NORMALIZE_RULES = MappingProxyType(
+    {
+        "norm_obs": _boolean,
+        "norm_reward": _boolean,
+        "clip_obs": _number(0.0, low_open=True),
+        "clip_reward": _number(0.0, low_open=True),
+        "gamma": _number(0.0, 1.0, low_open=True),
+        "epsilon": _number(0.0, low_open=True),
+    }
+)
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """A validated training config.
@@ -70,7 +263,7 @@ class TrainConfig:
     Attributes
     ----------
     algorithm: "ppo" or "sac".
-    n_timesteps: total environment steps.
+    n_timesteps: the training budget, environment steps.
     n_envs: environments in the batched VecEnv.
     normalize: VecNormalize keywords, or None for no normalisation.
     env_kwargs: keywords of ``gym.make("AtmoTether-v0", ...)``.
@@ -92,12 +285,36 @@ class TrainConfig:
     plate_potential: float
     raw: dict[str, Any] = field(repr=False)
 
+    def _default(self, key: str) -> Any:
+        if key in self.hyperparams:
+            return self.hyperparams[key]
+        return inspect.signature(algorithm_class(self.algorithm).__init__).parameters[key].default
+
     @property
     def gamma(self) -> float:
         """The discount factor the algorithm will use (its constructor's default unless set)."""
-        if "gamma" in self.hyperparams:
-            return float(self.hyperparams["gamma"])
-        return float(inspect.signature(algorithm_class(self.algorithm).__init__).parameters["gamma"].default)
+        return float(self._default("gamma"))
+
+    @property
+    def rollout_steps(self) -> int:
+        """Environment steps between two updates: ``n_steps * n_envs`` (PPO), ``train_freq * n_envs`` (SAC).
+        Training stops only at their boundaries."""
+        if self.algorithm == "ppo":
+            return int(self._default("n_steps")) * self.n_envs
+        freq = self._default("train_freq")
+        return int(freq[0] if isinstance(freq, (list, tuple)) else freq) * self.n_envs
+
+    def timesteps_to_train(self, done: int) -> int:
+        """The steps to learn after ``done`` so that training ends at the whole rollout nearest
+        ``n_timesteps`` (within half a rollout); a new run (``done = 0``) learns at least one rollout."""
+        rollouts = math.floor(max(0, self.n_timesteps - done) / self.rollout_steps + 0.5)
+        return (max(1, rollouts) if done == 0 else rollouts) * self.rollout_steps
+
+    def with_timesteps(self, n_timesteps: int) -> TrainConfig:
+        """The same config with another budget (``raw`` updated too, for saving beside the run)."""
+        raw = copy.deepcopy(self.raw)
+        raw[ENV_ID]["n_timesteps"] = n_timesteps
+        return parse_config(raw, self.algorithm)
 
     def algorithm_kwargs(self) -> dict[str, Any]:
         """Keywords for the SB3 constructor: schedules and activation functions resolved."""
@@ -107,6 +324,8 @@ class TrainConfig:
         for key, value in self.hyperparams.items():
             if key in SCHEDULE_KEYS and isinstance(value, str):
                 out[key] = linear_schedule(float(value[4:]))
+            elif key == "train_freq" and isinstance(value, list):
+                out[key] = tuple(value)
             else:
                 out[key] = value
         policy_kwargs = dict(self.policy_kwargs)
@@ -117,99 +336,117 @@ class TrainConfig:
         return out
 
 
-def _check_schedule(key: str, value: Any) -> None:
-    if isinstance(value, str):
-        if not value.startswith("lin_"):
-            raise ValueError(f"{key} = {value!r}: a string must be a linear schedule 'lin_<initial value>'")
-        try:
-            initial = float(value[4:])
-        except ValueError:
-            raise ValueError(f"{key} = {value!r}: 'lin_' must be followed by a number") from None
-        if not (math.isfinite(initial) and initial > 0):
-            raise ValueError(f"{key} = {value!r}: the schedule's initial value must be positive")
-    elif isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-        raise ValueError(f"{key} = {value!r} must be a positive number or 'lin_<initial value>'")
-
-
-def _check_policy_kwargs(value: Any) -> dict[str, Any]:
+def _check_policy_kwargs(value: Any, algorithm: str) -> dict[str, Any]:
     if not isinstance(value, dict):
-        raise ValueError(f"policy_kwargs = {value!r} must be a mapping (it is never evaluated as a string)")
-    unknown = sorted(set(value) - set(POLICY_KWARGS))
+        raise ConfigError(f"policy_kwargs = {value!r} must be a mapping (it is never evaluated as a string)")
+    known = POLICY_KWARGS[algorithm]
+    unknown = sorted(set(value) - set(known))
     if unknown:
-        raise ValueError(f"unknown policy_kwargs key(s) {unknown}; known: {list(POLICY_KWARGS)}")
+        raise ConfigError(f"unknown policy_kwargs key(s) {unknown} for {algorithm}; known: {list(known)}")
     if "activation_fn" in value and value["activation_fn"] not in ACTIVATIONS:
-        raise ValueError(f"policy_kwargs.activation_fn = {value['activation_fn']!r} is not one of {ACTIVATIONS}")
+        raise ConfigError(f"policy_kwargs.activation_fn = {value['activation_fn']!r} is not one of {ACTIVATIONS}")
     if "net_arch" in value:
         arch = value["net_arch"]
+        keys = _NET_ARCH_KEYS[algorithm]
         layers = list(arch.values()) if isinstance(arch, dict) else [arch]
-        if not all(isinstance(a, list) and all(isinstance(n, int) and n > 0 for n in a) for a in layers):
-            raise ValueError(f"policy_kwargs.net_arch = {arch!r} must be a list of layer sizes or a mapping of them")
+        sizes_ok = all(
+            isinstance(a, list) and all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in a)
+            for a in layers
+        )
+        if not sizes_ok or (isinstance(arch, dict) and not set(arch) <= set(keys)):
+            raise ConfigError(
+                f"policy_kwargs.net_arch = {arch!r} must be a list of layer sizes (integers >= 1) or a mapping "
+                f"of such lists with keys in {keys}"
+            )
+    if "log_std_init" in value:
+        _number()("policy_kwargs.log_std_init", value["log_std_init"], algorithm)
+    for key in ("ortho_init", "squash_output"):
+        if key in value:
+            _boolean(f"policy_kwargs.{key}", value[key], algorithm)
     return dict(value)
 
 
+def _check_normalize(value: Any, algorithm: str) -> dict[str, Any] | None:
+    if value is True:
+        return {}
+    if value is False or value is None:
+        return None
+    if not isinstance(value, dict):
+        raise ConfigError(f"normalize = {value!r} must be true, false or a mapping of VecNormalize options")
+    unknown = sorted(set(value) - set(NORMALIZE_KEYS))
+    if unknown:
+        raise ConfigError(f"unknown normalize key(s) {unknown}; known: {list(NORMALIZE_KEYS)}")
+    for key, option in value.items():
+        _NORMALIZE_RULES[key](f"normalize.{key}", option, algorithm)
+    return dict(value)
+
+
+def _check_n_timesteps(value: Any) -> int:
+    if not (_is_number(value) and math.isfinite(value) and value >= 1 and float(value).is_integer()):
+        raise ConfigError(f"n_timesteps = {value!r} must be a whole number of steps in [1, inf)")
+    return int(value)
+
+
+def _check_cross(params: dict[str, Any], n_envs: int, algorithm: str) -> None:
+    """What SB3 would otherwise assert with a traceback."""
+    if algorithm != "ppo" or not params.get("normalize_advantage", True):
+        return
+    if params.get("batch_size", 64) < 2:
+        raise ConfigError(f"batch_size = {params['batch_size']!r} must be >= 2 for PPO's advantage normalisation")
+    if params.get("n_steps", 2048) * n_envs < 2:
+        raise ConfigError(f"n_steps * n_envs = {params.get('n_steps', 2048) * n_envs} must be >= 2 for PPO")
+
+
 def parse_config(raw: Any, algorithm: str) -> TrainConfig:
-    """Validate a config mapping (as read from YAML) for ``algorithm``."""
+    """Validate a config mapping (as read from YAML) for ``algorithm``.
+
+    :param raw: ``{"AtmoTether-v0": {key: value, ...}}``.
+    :param algorithm: one of :data:`ALGORITHMS`.
+    :return: the validated config.
+    """
+    if algorithm not in ALGORITHMS:
+        raise ConfigError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
     if not isinstance(raw, dict) or set(raw) != {ENV_ID}:
-        keys = sorted(raw) if isinstance(raw, dict) else type(raw).__name__
-        raise ValueError(f"a config must map exactly {ENV_ID!r} to its hyperparameters, got {keys}")
+        keys = sorted(map(str, raw)) if isinstance(raw, dict) else type(raw).__name__
+        raise ConfigError(f"a config must map exactly {ENV_ID!r} to its hyperparameters, got {keys}")
     params = raw[ENV_ID]
     if not isinstance(params, dict):
-        raise ValueError(f"{ENV_ID}: hyperparameters must be a mapping, got {type(params).__name__}")
-    cls = algorithm_class(algorithm)
+        raise ConfigError(f"{ENV_ID}: hyperparameters must be a mapping, got {type(params).__name__}")
     reserved = sorted(set(params) & set(_RESERVED))
     if reserved:
-        raise ValueError(f"{reserved} are set by the training script (--seed, --out), not by the config")
-    accepted = set(inspect.signature(cls.__init__).parameters) - {"self", "policy", *_RESERVED}
-    unknown = sorted(set(params) - set(_CONFIG_KEYS) - accepted)
+        raise ConfigError(f"{reserved} are set by the training script (--seed, --out), not by the config")
+    rules = RULES[algorithm]
+    unknown = sorted(set(params) - set(_CONFIG_KEYS) - set(rules))
     if unknown:
-        raise ValueError(f"unknown key(s) {unknown} for {algorithm}; known: {sorted(set(_CONFIG_KEYS) | accepted)}")
+        raise ConfigError(f"unknown key(s) {unknown} for {algorithm}; known: {sorted({*_CONFIG_KEYS, *rules})}")
 
-    n_timesteps = params.get("n_timesteps")
-    if isinstance(n_timesteps, bool) or not isinstance(n_timesteps, (int, float)) or not n_timesteps >= 1:
-        raise ValueError(f"n_timesteps = {n_timesteps!r} must be a number >= 1")
+    n_timesteps = _check_n_timesteps(params.get("n_timesteps"))
     policy = params.get("policy", "MlpPolicy")
     if policy != "MlpPolicy":
-        raise ValueError(f"policy = {policy!r}: only 'MlpPolicy' suits this environment's vector observation")
+        raise ConfigError(f"policy = {policy!r}: only 'MlpPolicy' suits this environment's vector observation")
     n_envs = params.get("n_envs", 1)
-    if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
-        raise ValueError(f"n_envs = {n_envs!r} must be an integer >= 1")
-    normalize = params.get("normalize", False)
-    if normalize is True:
-        normalize = {}
-    elif normalize is False:
-        normalize = None
-    elif isinstance(normalize, dict):
-        unknown = sorted(set(normalize) - set(NORMALIZE_KEYS))
-        if unknown:
-            raise ValueError(f"unknown normalize key(s) {unknown}; known: {list(NORMALIZE_KEYS)}")
-    else:
-        raise ValueError(f"normalize = {normalize!r} must be true, false or a mapping of VecNormalize options")
+    _integer(1)("n_envs", n_envs, algorithm)
+    normalize = _check_normalize(params.get("normalize", False), algorithm)
     env_kwargs = params.get("env_kwargs") or {}
     if not isinstance(env_kwargs, dict):
-        raise ValueError(f"env_kwargs = {env_kwargs!r} must be a mapping")
+        raise ConfigError(f"env_kwargs = {env_kwargs!r} must be a mapping")
     try:
         AtmoTetherConfig.from_kwargs(**env_kwargs)
-    except TypeError as err:
-        raise ValueError(f"env_kwargs: {err}") from None
-    policy_kwargs = _check_policy_kwargs(params.get("policy_kwargs") or {})
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"env_kwargs: {err}") from None
+    policy_kwargs = _check_policy_kwargs(params.get("policy_kwargs") or {}, algorithm)
     potentials = {}
     for key in _PROJECT_KEYS:
         value = params.get(key, 0.0)
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"{key} = {value!r} must be a number >= 0")
-        if not (math.isfinite(value) and value >= 0):
-            raise ValueError(f"{key} = {value!r} is outside the allowed range [0, inf)")
+        _number(0.0)(key, value, algorithm)
         potentials[key] = float(value)
     hyperparams = {k: v for k, v in params.items() if k not in _CONFIG_KEYS}
-    for key in SCHEDULE_KEYS:
-        if key in hyperparams:
-            _check_schedule(key, hyperparams[key])
     for key, value in hyperparams.items():
-        if isinstance(value, str) and key not in SCHEDULE_KEYS and key not in ("ent_coef", "target_entropy"):
-            raise ValueError(f"{key} = {value!r}: strings are only allowed for schedules and SAC's 'auto' entropy")
+        rules[key](key, value, algorithm)
+    _check_cross(hyperparams, n_envs, algorithm)
     return TrainConfig(
         algorithm=algorithm,
-        n_timesteps=int(n_timesteps),
+        n_timesteps=n_timesteps,
         n_envs=n_envs,
         normalize=normalize,
         env_kwargs=dict(env_kwargs),
@@ -220,12 +457,67 @@ def parse_config(raw: Any, algorithm: str) -> TrainConfig:
     )
 
 
-def load_config(path: str | Path, algorithm: str | None = None) -> TrainConfig:
-    """Read and validate a YAML config; the algorithm defaults to the file's stem (``ppo.yaml`` -> ppo)."""
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """``yaml.safe_load``'s loader, except that a key given twice in one mapping is an error (YAML itself
+    keeps the last one silently)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        seen: set[Any] = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            try:
+                duplicate = key in seen
+            except TypeError:  # an unhashable key: SafeLoader's own error below names it
+                continue
+            if duplicate:
+                raise ConfigError(f"key {key!r} is given twice in one mapping (line {key_node.start_mark.line + 1})")
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+def read_yaml(path: str | Path) -> Any:
+    """Read a YAML file with ``yaml.safe_load`` semantics, refusing repeated keys.
+
+    :raises MissingFileError: if there is no such file.
+    :raises ConfigError: if it is not valid YAML or repeats a key (the message names the file).
+    """
     path = Path(path)
-    algorithm = algorithm or path.stem.lower()
-    if algorithm not in ALGORITHMS:
-        raise ValueError(f"cannot tell the algorithm of {path}: name it ppo.yaml or sac.yaml, or pass it")
-    with path.open() as fh:
-        raw = yaml.safe_load(fh)
-    return parse_config(raw, algorithm)
+    if not path.is_file():
+        raise MissingFileError(f"config file {path} does not exist")
+    try:
+        with path.open() as fh:
+            return yaml.load(fh, Loader=_UniqueKeyLoader)  # a SafeLoader: safe_load semantics
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from None
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path} is not valid YAML: {' '.join(str(err).split())}") from None
+
+
+def config_algorithm(path: str | Path, algorithm: str | None = None) -> str:
+    """The algorithm of the config at ``path``: ``algorithm`` if given, else the file's stem if it names one."""
+    if algorithm is not None:
+        if algorithm not in ALGORITHMS:
+            raise ConfigError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
+        return algorithm
+    stem = Path(path).stem.lower()
+    if stem in ALGORITHMS:
+        return stem
+    raise ConfigError(
+        f"cannot tell the algorithm of {path}: the zoo format does not say it, so pass it (--algo ppo or "
+        f"--algo sac on the command line) or name the file after it ({' or '.join(a + '.yaml' for a in ALGORITHMS)})"
+    )
+
+
+def load_config(path: str | Path, algorithm: str | None = None) -> TrainConfig:
+    """Read and validate a YAML config.
+
+    :param path: the config file.
+    :param algorithm: one of :data:`ALGORITHMS`; by default the file's stem if it names one (``ppo.yaml``).
+    :raises MissingFileError: if the file does not exist.
+    :raises ConfigError: for anything else wrong with it, or if the algorithm cannot be told.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise MissingFileError(f"config file {path} does not exist")
+    algorithm = config_algorithm(path, algorithm)
+    return parse_config(read_yaml(path), algorithm)

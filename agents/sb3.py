@@ -1,27 +1,32 @@
 """Trained Stable-Baselines3 policies behind the same ``predict`` as the LQR agent.
 
-A model folder holds ``model.zip`` (the SB3 policy) and, if it was trained with normalised observations,
-``vecnormalize.pkl`` (the running statistics); ``agents/models/ppo`` and ``agents/models/sac`` are the shipped
-ones, and every run directory of ``scripts/train.py`` is one too. The agent normalises observations with
-the frozen statistics, then asks the policy for its deterministic action.
+A model folder (:mod:`agents.runs`) holds ``model.zip`` (the SB3 policy), ``config.yaml`` (the config it was
+trained with) and, if that config normalises, ``normalization.npz`` (the frozen observation statistics, plain
+arrays); ``agents/models/ppo`` and ``agents/models/sac`` are the shipped ones, and every finished run folder
+of ``scripts/train.py`` is one too. A folder that lacks one of them is refused with an error naming the file:
+without them the policy would act as a different controller. The agent normalises observations with the
+statistics, then asks the policy for its deterministic action.
 
 If the policy was trained with a slew limit (``action_rate_limit_per_s`` in its config's ``env_kwargs``),
 the agent applies the same limit to its own commands, against the previous lambda in the observation, as
 the LQR agent does: the limit is part of the controller the policy learned to be, so it goes wherever the
 policy goes, whatever environment evaluates it.
+
+Loading runs no pickle of this project's (the statistics are an npz read with ``allow_pickle=False``), but
+SB3's own ``load`` of ``model.zip`` unpickles part of the archive with ``cloudpickle`` (the policy class, the
+spaces, the schedules): load only model folders you trust. See :mod:`agents.runs`.
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 
-from agents.config import algorithm_class, parse_config
+from agents.config import algorithm_class
+from agents.runs import RunFolderError, read_model_folder
 from tether_env.envs.atmotether import AtmoTetherConfig, slew_limited
 
 
@@ -30,49 +35,39 @@ class SB3Agent:
 
     Parameters
     ----------
-    model_dir: folder with ``model.zip`` (and ``vecnormalize.pkl`` if the observations were normalised,
-        ``config.yaml`` if it was trained with a slew limit).
+    model_dir: a model folder: ``model.zip``, ``config.yaml``, ``normalization.npz`` if the config
+        normalises, and ``run.json`` unless ``algorithm`` is given.
     algorithm: "ppo" or "sac"; read from the folder's ``run.json`` when not given.
     """
 
     def __init__(self, model_dir: str | Path, algorithm: str | None = None) -> None:
-        model_dir = Path(model_dir)
-        if not (model_dir / "model.zip").exists():
-            raise FileNotFoundError(f"no model.zip in {model_dir}")
-        if algorithm is None:
-            info = model_dir / "run.json"
-            if not info.exists():
-                raise ValueError(f"{model_dir}: no run.json to tell the algorithm; pass algorithm='ppo' or 'sac'")
-            algorithm = json.loads(info.read_text())["algorithm"]
-        self.algorithm = algorithm
-        self.model = algorithm_class(algorithm).load(model_dir / "model.zip", device="cpu")
-        self.obs_mean: NDArray[np.float64] | None = None
-        stats = model_dir / "vecnormalize.pkl"
-        if stats.exists():
-            import pickle
-
-            with stats.open("rb") as fh:
-                vecnorm = pickle.load(fh)  # our own file, written by VecNormalize.save
-            self.obs_mean = vecnorm.obs_rms.mean
-            self.obs_std = np.sqrt(vecnorm.obs_rms.var + vecnorm.epsilon)
-            self.clip_obs = vecnorm.clip_obs if vecnorm.norm_obs else None
-        self.max_step: float | None = None
-        config = model_dir / "config.yaml"
-        if config.exists():
-            env_kwargs = parse_config(yaml.safe_load(config.read_text()), algorithm).env_kwargs
-            rate = env_kwargs.get("action_rate_limit_per_s")
-            if rate is not None:
-                period = env_kwargs.get("control_period_s", AtmoTetherConfig.control_period_s)
-                self.max_step = float(rate) * float(period)
+        folder = read_model_folder(model_dir, algorithm)
+        self.algorithm = folder.algorithm
+        self.stats = folder.normalization
+        try:
+            self.model = algorithm_class(folder.algorithm).load(folder.model, device="cpu")
+        except Exception as err:  # a truncated or foreign file: whatever SB3 raises, name the file
+            reason = " ".join(f"{type(err).__name__}: {err}".split())
+            raise RunFolderError(f"{folder.model} does not load as a {folder.algorithm} model ({reason})") from err
         self.observation_space = self.model.observation_space
         self.action_space = self.model.action_space
+        if self.stats is not None and self.stats.obs_mean.shape != self.observation_space.shape:
+            raise RunFolderError(
+                f"{folder.path}: the statistics' shape {self.stats.obs_mean.shape} does not fit the policy's "
+                f"observations {self.observation_space.shape}"
+            )
+        self.max_step: float | None = None
+        env_kwargs = folder.config.env_kwargs
+        rate = env_kwargs.get("action_rate_limit_per_s")
+        if rate is not None:
+            period = env_kwargs.get("control_period_s", AtmoTetherConfig.control_period_s)
+            self.max_step = float(rate) * float(period)
 
     def normalize(self, observation: NDArray) -> NDArray[np.float32]:
         """The observation as the policy saw it in training."""
-        obs = np.asarray(observation, dtype=np.float64)
-        if self.obs_mean is None or self.clip_obs is None:
-            return obs.astype(np.float32)
-        return np.clip((obs - self.obs_mean) / self.obs_std, -self.clip_obs, self.clip_obs).astype(np.float32)
+        if self.stats is None:
+            return np.asarray(observation, dtype=np.float32)
+        return self.stats.normalize_obs(observation)
 
     def predict(
         self,

@@ -1,16 +1,22 @@
-"""Training from the zoo-format configs: validation, tiny runs, determinism, resume, save/load/predict."""
+"""Training from the zoo-format configs: validation, tiny runs, the budget, determinism, resume, save/load/predict,
+shipping, and the command lines' handling of mistakes."""
 
 import copy
 import csv
 import json
+import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 import yaml
 
-from agents.config import load_config, parse_config
+from agents import runs
+from agents.cli import MissingFileError, UserError, run_cli
+from agents.config import RULES, ConfigError, algorithm_class, load_config, parse_config
 from agents.sb3 import SB3Agent
-from scripts import train
+from scripts import ship, train
 
 ENV = "AtmoTether-v0"
 
@@ -37,29 +43,45 @@ TINY = {
         "env_kwargs": {"episode_duration_s": 100.0},
     },
 }
+FREQUENCIES = ["--eval-freq", "512", "--eval-episodes", "2", "--checkpoint-freq", "512", "--no-progress"]
 
 
-def _train(tmp_path, algorithm: str, out: str = "runs", timesteps: int = 1024, seed: int = 0):
+def _train(tmp_path, algorithm: str, out: str = "runs", timesteps: int = 1024, seed: int = 0, extra=FREQUENCIES):
     cfg = _tiny_config(tmp_path, algorithm, **TINY[algorithm])
-    return train.main(
-        [
-            "--config",
-            cfg,
-            "--out",
-            str(tmp_path / out),
-            "--timesteps",
-            str(timesteps),
-            "--seed",
-            str(seed),
-            "--eval-freq",
-            "512",
-            "--eval-episodes",
-            "2",
-            "--checkpoint-freq",
-            "512",
-            "--no-progress",
-        ]
-    )
+    argv = ["--config", cfg, "--out", str(tmp_path / out), "--timesteps", str(timesteps), "--seed", str(seed)]
+    return train.main([*argv, *extra])
+
+
+def _curve(run):
+    with (run / "learning_curve.csv").open() as fh:
+        return [(int(r["timesteps"]), r["wall_s"], r["mean_eval_return"]) for r in csv.DictReader(fh)]
+
+
+def _info(run):
+    return json.loads((run / "run.json").read_text())
+
+
+def _cli_error(main, argv, capsys) -> str:
+    """Run ``main`` as the command line does; the one line it printed (asserting exit status 2)."""
+    with pytest.raises(SystemExit) as exc:
+        run_cli(main, argv, prog="prog")
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("prog: error: ") and "Traceback" not in err, err
+    return err
+
+
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory):
+    """One tiny finished PPO run (1024 steps, evaluations and checkpoints every 512); copy it to change it."""
+    return _train(tmp_path_factory.mktemp("ppo_run"), "ppo")
+
+
+def _copy(run, tmp_path):
+    return shutil.copytree(run, tmp_path / run.name)
+
+
+# --- configs ---------------------------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("algorithm", ["ppo", "sac"])
@@ -70,42 +92,141 @@ def test_shipped_configs_validate(algorithm):
 
 
 @pytest.mark.parametrize(
-    ("change", "pattern"),
+    ("algorithm", "change", "pattern"),
     [
-        ({"n_stepz": 128}, r"unknown key\(s\) \['n_stepz'\]"),
-        ({"policy_kwargs": "dict(net_arch=[64])"}, "must be a mapping"),
-        ({"policy_kwargs": {"activation_fn": "swish"}}, "activation_fn = 'swish'"),
-        ({"policy_kwargs": {"features": 3}}, r"unknown policy_kwargs key\(s\) \['features'\]"),
-        ({"learning_rate": "cos_3e-4"}, "learning_rate = 'cos_3e-4'"),
-        ({"learning_rate": "lin_x"}, "'lin_' must be followed by a number"),
-        ({"seed": 3}, "set by the training script"),
-        ({"env_kwargs": {"tether_len": 3}}, "env_kwargs: .*unknown keyword"),
-        ({"env_kwargs": {"tether_length_km": 10.0}}, "tether_length_km = 10.0"),
-        ({"normalize": {"norm_obsv": True}}, r"unknown normalize key\(s\)"),
-        ({"n_envs": 0}, "n_envs = 0"),
-        ({"policy": "CnnPolicy"}, "policy = 'CnnPolicy'"),
+        ("ppo", {"n_stepz": 128}, r"unknown key\(s\) \['n_stepz'\]"),
+        ("ppo", {"policy_kwargs": "dict(net_arch=[64])"}, "must be a mapping"),
+        ("ppo", {"policy_kwargs": {"activation_fn": "swish"}}, "activation_fn = 'swish'"),
+        ("ppo", {"policy_kwargs": {"features": 3}}, r"unknown policy_kwargs key\(s\) \['features'\]"),
+        ("ppo", {"policy_kwargs": {"net_arch": [64, 0]}}, r"net_arch = \[64, 0\] must be a list of layer sizes"),
+        ("ppo", {"learning_rate": "cos_3e-4"}, "learning_rate = 'cos_3e-4'"),
+        ("ppo", {"learning_rate": "lin_x"}, "'lin_' must be followed by a number"),
+        ("ppo", {"learning_rate": 0}, r"learning_rate = 0 must be a number in \(0, inf\)"),
+        ("ppo", {"learning_rate": -3e-4}, r"learning_rate = -0.0003 must be a number in \(0, inf\)"),
+        ("ppo", {"seed": 3}, "set by the training script"),
+        ("ppo", {"env_kwargs": {"tether_len": 3}}, "env_kwargs: .*unknown keyword"),
+        ("ppo", {"env_kwargs": {"tether_length_km": 10.0}}, "tether_length_km = 10.0"),
+        ("ppo", {"normalize": {"norm_obsv": True}}, r"unknown normalize key\(s\)"),
+        ("ppo", {"normalize": {"gamma": 1.5}}, r"normalize.gamma = 1.5 must be a number in \(0, 1\]"),
+        ("ppo", {"normalize": {"gamma": 0}}, r"normalize.gamma = 0 must be a number in \(0, 1\]"),
+        ("ppo", {"normalize": {"clip_obs": 0}}, r"normalize.clip_obs = 0 must be a number in \(0, inf\)"),
+        ("ppo", {"normalize": {"clip_reward": -1.0}}, r"normalize.clip_reward = -1.0 must be a number in \(0, inf\)"),
+        ("ppo", {"normalize": {"norm_obs": "yes"}}, "normalize.norm_obs = 'yes' must be true or false"),
+        ("ppo", {"gamma": 1.5}, r"gamma = 1.5 must be a number in \(0, 1\]"),
+        ("ppo", {"gamma": 0.0}, r"gamma = 0.0 must be a number in \(0, 1\]"),
+        ("ppo", {"gae_lambda": 1.1}, r"gae_lambda = 1.1 must be a number in \[0, 1\]"),
+        ("ppo", {"n_envs": 0}, "n_envs = 0 must be an integer >= 1"),
+        ("ppo", {"n_envs": 4.5}, "n_envs = 4.5 must be an integer >= 1"),
+        ("ppo", {"n_steps": True}, "n_steps = True must be an integer >= 1"),
+        ("ppo", {"batch_size": 0}, "batch_size = 0 must be an integer >= 1"),
+        ("ppo", {"batch_size": 1}, "batch_size = 1 must be >= 2 for PPO"),
+        ("ppo", {"n_epochs": "10"}, "n_epochs = '10' must be an integer >= 1"),
+        ("ppo", {"n_timesteps": float("inf")}, r"n_timesteps = inf must be a whole number of steps in \[1, inf\)"),
+        ("ppo", {"n_timesteps": float("nan")}, "n_timesteps = nan must be a whole number"),
+        ("ppo", {"n_timesteps": 0}, "n_timesteps = 0 must be a whole number"),
+        ("ppo", {"n_timesteps": 1000.5}, "n_timesteps = 1000.5 must be a whole number"),
+        ("ppo", {"ent_coef": "auto"}, "ent_coef = 'auto': a learned entropy coefficient .* is SAC's only"),
+        ("ppo", {"ent_coef": -0.1}, r"ent_coef = -0.1 must be a number in \[0, inf\)"),
+        ("ppo", {"max_grad_norm": 0}, r"max_grad_norm = 0 must be a number in \(0, inf\)"),
+        ("ppo", {"target_kl": 0}, r"target_kl = 0 must be a number in \(0, inf\) or null"),
+        ("ppo", {"rollout_buffer_class": "RolloutBuffer"}, "only null is allowed"),
+        ("ppo", {"policy": "CnnPolicy"}, "policy = 'CnnPolicy'"),
+        ("sac", {"buffer_size": 0}, "buffer_size = 0 must be an integer >= 1"),
+        ("sac", {"buffer_size": "3e5"}, "buffer_size = '3e5' must be an integer >= 1"),
+        ("sac", {"learning_starts": -1}, "learning_starts = -1 must be an integer >= 0"),
+        ("sac", {"tau": 0}, r"tau = 0 must be a number in \(0, 1\]"),
+        ("sac", {"gradient_steps": 0}, "gradient_steps = 0 must be an integer >= 1 or -1"),
+        ("sac", {"train_freq": [1, "episode"]}, "a frequency in episodes is not accepted"),
+        ("sac", {"ent_coef": "auto_x"}, r"ent_coef = 'auto_x' must be a number in \[0, inf\), 'auto'"),
+        ("sac", {"action_noise": "normal"}, "action_noise = 'normal': only null is allowed"),
+        ("sac", {"policy_kwargs": {"ortho_init": True}}, r"unknown policy_kwargs key\(s\) \['ortho_init'\] for sac"),
+        ("sac", {"n_epochs": 3}, r"unknown key\(s\) \['n_epochs'\] for sac"),
     ],
 )
-def test_config_errors_name_the_key(change, pattern):
-    raw = _raw("ppo")
+def test_config_errors_name_the_key_the_value_and_the_range(algorithm, change, pattern):
+    raw = _raw(algorithm)
     raw[ENV].update(change)
-    with pytest.raises(ValueError, match=pattern):
-        parse_config(raw, "ppo")
+    with pytest.raises(ConfigError, match=pattern):
+        parse_config(raw, algorithm)
+
+
+@pytest.mark.parametrize("algorithm", ["ppo", "sac"])
+def test_every_constructor_keyword_has_a_rule(algorithm):
+    """A keyword SB3 adds in a new version is an error until it has a rule, never passed on unchecked."""
+    import inspect
+
+    params = set(inspect.signature(algorithm_class(algorithm).__init__).parameters)
+    reserved = {"self", "policy", "env", "seed", "verbose", "tensorboard_log", "device", "_init_setup_model"}
+    assert set(RULES[algorithm]) == params - reserved - {"policy_kwargs"}  # policy_kwargs: its own checks
+
+
+def test_sac_accepts_its_entropy_settings():
+    raw = _raw("sac")
+    raw[ENV].update(ent_coef="auto_0.1", target_entropy="auto", train_freq=[2, "step"], gradient_steps=-1)
+    cfg = parse_config(raw, "sac")
+    assert cfg.rollout_steps == 2 * cfg.n_envs and cfg.algorithm_kwargs()["train_freq"] == (2, "step")
 
 
 def test_config_needs_the_env_id_at_the_top():
-    with pytest.raises(ValueError, match="must map exactly 'AtmoTether-v0'"):
+    with pytest.raises(ConfigError, match="must map exactly 'AtmoTether-v0'"):
         parse_config({"CartPole-v1": {}}, "ppo")
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "AtmoTether-v0:\n  n_timesteps: 1000\n  n_envs: 2\n  n_envs: 4\n",
+        "AtmoTether-v0:\n  n_timesteps: 1000\nAtmoTether-v0:\n  n_timesteps: 2000\n",
+        "AtmoTether-v0:\n  n_timesteps: 1000\n  normalize: {gamma: 0.99, gamma: 0.9}\n",
+    ],
+)
+def test_a_key_given_twice_is_refused(tmp_path, text):
+    path = tmp_path / "ppo.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=r"is given twice in one mapping \(line \d\)"):
+        load_config(path)
+
+
+def test_yaml_is_never_evaluated(tmp_path):
+    path = tmp_path / "ppo.yaml"
+    path.write_text("AtmoTether-v0:\n  n_timesteps: !!python/object/apply:os.getpid []\n")
+    with pytest.raises(ConfigError, match="is not valid YAML"):
+        load_config(path)
+
+
+def test_any_file_name_with_the_algorithm_given(tmp_path):
+    path = tmp_path / "my experiment.yml"
+    shutil.copy("configs/sac.yaml", path)
+    assert load_config(path, "sac").algorithm == "sac"
+    with pytest.raises(
+        ConfigError, match=r"cannot tell the algorithm .*--algo ppo or --algo sac.*ppo.yaml or sac.yaml"
+    ):
+        load_config(path)
+    named_ppo = tmp_path / "ppo.yaml"
+    shutil.copy("configs/sac.yaml", named_ppo)
+    assert load_config(named_ppo, "sac").algorithm == "sac"  # the given algorithm wins over the file's name
+    with pytest.raises(ConfigError, match="algorithm = 'a2c' is not one of"):
+        load_config(path, "a2c")
+
+
+def test_a_missing_config_says_that_it_is_missing(tmp_path):
+    with pytest.raises(MissingFileError, match=r"config file .*nonexistent\.yaml does not exist"):
+        load_config(tmp_path / "nonexistent.yaml")
+
+
+# --- training --------------------------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("algorithm", ["ppo", "sac"])
 def test_tiny_training_run_saves_loads_and_predicts(tmp_path, algorithm):
     run = _train(tmp_path, algorithm)
-    for name in ("model.zip", "vecnormalize.pkl", "config.yaml", "run.json", "learning_curve.csv"):
+    for name in ("model.zip", "normalization.npz", "config.yaml", "run.json", "learning_curve.csv"):
         assert (run / name).exists(), name
-    info = json.loads((run / "run.json").read_text())
+    assert not (run / "vecnormalize.pkl").exists()
+    info = _info(run)
     assert info["seed"] == 0 and info["algorithm"] == algorithm and "git_commit" in info and info["wall_s"] > 0
-    assert (run / "checkpoints" / "latest.json").exists()
+    assert (info["eval_freq"], info["eval_episodes"], info["checkpoint_freq"]) == (512, 2, 512)
+    assert runs.checkpoints(run)[0].timesteps == info["timesteps_done"] == 1024
     assert any((run / "tb").iterdir())
     agent = SB3Agent(run)
     from tether_env.envs.sb3 import AtmoTetherSB3VecEnv
@@ -118,35 +239,145 @@ def test_tiny_training_run_saves_loads_and_predicts(tmp_path, algorithm):
     assert np.array_equal(action, direct)
 
 
-def _curve(run):
-    with (run / "learning_curve.csv").open() as fh:
-        return [(r["timesteps"], r["mean_eval_return"]) for r in csv.DictReader(fh)]
+def test_the_budget_is_kept_to_within_a_rollout_and_the_curve_always_written(tmp_path):
+    """1100 steps of 512-step rollouts: 1024 (SB3 alone would go on to 1536); an evaluation frequency beyond
+    the budget still gives one evaluation, at the end."""
+    extra = ["--eval-freq", "100000", "--eval-episodes", "2", "--no-progress"]
+    run = _train(tmp_path, "ppo", timesteps=1100, extra=extra)
+    done = _info(run)["timesteps_done"]
+    assert done == 1024 and abs(done - 1100) <= 512 / 2
+    assert [t for t, _, _ in _curve(run)] == [1024]
 
 
-def test_same_seed_same_learning_curve(tmp_path):
-    a = _train(tmp_path, "ppo", out="a")
+def test_same_seed_same_learning_curve(tmp_path, ppo_run):
     b = _train(tmp_path, "ppo", out="b")
     c = _train(tmp_path, "ppo", out="c", seed=1)
-    assert _curve(a) == _curve(b) and len(_curve(a)) >= 2
-    assert _curve(a) != _curve(c)
+    returns = [[r for _, _, r in _curve(run)] for run in (ppo_run, b, c)]
+    assert returns[0] == returns[1] and len(returns[0]) >= 2
+    assert returns[0] != returns[2]
 
 
-def test_resume_continues_from_the_last_checkpoint(tmp_path):
-    run = _train(tmp_path, "ppo")
-    done = json.loads((run / "run.json").read_text())["timesteps_done"]
-    raw = yaml.safe_load((run / "config.yaml").read_text())
-    raw[ENV]["n_timesteps"] = 2 * done
-    (run / "config.yaml").write_text(yaml.safe_dump(raw))
-    train.main(["--resume", str(run), "--eval-freq", "512", "--eval-episodes", "2", "--no-progress"])
-    assert json.loads((run / "run.json").read_text())["timesteps_done"] >= 2 * done
-    steps = [int(t) for t, _ in _curve(run)]
-    assert steps == sorted(steps) and steps[-1] >= 2 * done
+def test_resume_extends_the_run_to_the_new_budget(tmp_path, ppo_run):
+    run = _copy(ppo_run, tmp_path)
+    before = _curve(run)
+    train.main(["--resume", str(run), "--timesteps", "2048", "--no-progress"])
+    assert _info(run)["timesteps_done"] == 2048 and _info(run)["n_timesteps"] == 2048
+    assert yaml.safe_load((run / "config.yaml").read_text())[ENV]["n_timesteps"] == 2048
+    after = _curve(run)
+    assert after[: len(before)] == before  # the history is kept, with its wall-clock times
+    assert [t for t, _, _ in after] == [512, 1024, 1536, 2048]  # the run's own evaluation frequency
+    evaluations = np.load(run / "eval" / "evaluations.npz")
+    assert evaluations["timesteps"].tolist() == [512, 1024, 1536, 2048] and evaluations["results"].shape == (4, 2)
+    assert [c.timesteps for c in runs.checkpoints(run)] == [2048, 1536, 1024, 512]  # and checkpoint frequency
+    assert _info(run)["resumes"][0]["from_timesteps"] == 1024
+    with pytest.raises(runs.RunFolderError, match="nothing to resume; extend it with --timesteps N, N > 2048"):
+        train.main(["--resume", str(run), "--no-progress"])
 
 
-def test_existing_run_is_not_overwritten(tmp_path):
-    _train(tmp_path, "ppo")
-    with pytest.raises(SystemExit):
-        _train(tmp_path, "ppo")
+@pytest.mark.parametrize("stored", [1e9, -1e9])
+def test_resume_keeps_the_best_model_unless_a_new_evaluation_beats_it(tmp_path, ppo_run, stored):
+    run = _copy(ppo_run, tmp_path)
+    best = run / "best" / "best.json"
+    best.write_text(json.dumps({"timesteps": 1024, "mean_return": stored}))
+    model = (run / "best" / "best_model.zip").read_bytes()
+    train.main(["--resume", str(run), "--timesteps", "2048", "--no-progress"])
+    if stored > 0:
+        assert json.loads(best.read_text())["mean_return"] == stored
+        assert (run / "best" / "best_model.zip").read_bytes() == model
+    else:
+        assert json.loads(best.read_text())["timesteps"] > 1024
+
+
+def test_resume_drops_the_evaluations_after_its_checkpoint(tmp_path, ppo_run):
+    """As after a kill: the curve has evaluations up to 1024 but the newest checkpoint is at 512."""
+    run = _copy(ppo_run, tmp_path)
+    runs.checkpoints(run)[0].marker.unlink()
+    first = _curve(run)[0]
+    train.main(["--resume", str(run), "--timesteps", "1536", "--no-progress"])
+    curve = _curve(run)
+    assert curve[0] == first and [t for t, _, _ in curve] == [512, 1024, 1536]
+    assert np.load(run / "eval" / "evaluations.npz")["timesteps"].tolist() == [512, 1024, 1536]
+
+
+def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path, ppo_run, caplog):
+    run = _copy(ppo_run, tmp_path)
+    newest = runs.checkpoints(run)[0]
+    newest.model.write_bytes(newest.model.read_bytes()[:1000])
+    with caplog.at_level("WARNING"):
+        train.main(["--resume", str(run), "--timesteps", "1536", "--no-progress"])
+    assert "checkpoint 1024 does not load" in caplog.text and "trying the one before" in caplog.text
+    assert _info(run)["resumes"][0]["from_timesteps"] == 512 and _info(run)["timesteps_done"] == 1536
+    for ckpt in runs.checkpoints(run):
+        ckpt.model.write_bytes(b"")
+    with pytest.raises(runs.RunFolderError, match="no checkpoint loads"):
+        train.main(["--resume", str(run), "--timesteps", "4096", "--no-progress"])
+
+
+def test_resume_keeps_the_runs_settings(tmp_path, ppo_run, capsys):
+    run = _copy(ppo_run, tmp_path)
+    before = (run / "run.json").read_text()
+    message = _cli_error(train.main, ["--resume", str(run), "--timesteps", "2048", "--eval-freq", "1000"], capsys)
+    assert "eval_freq = 1000 differs from the run's own 512" in message
+    assert (run / "run.json").read_text() == before
+
+
+def test_a_run_folder_in_use_is_refused(tmp_path, ppo_run, capsys):
+    run = _copy(ppo_run, tmp_path)
+    with runs.locked(run):
+        message = _cli_error(train.main, ["--resume", str(run), "--timesteps", "2048", "--no-progress"], capsys)
+    assert f"{run} is in use by process" in message
+    train.main(["--resume", str(run), "--timesteps", "1536", "--no-progress"])  # free again
+
+
+def test_existing_run_is_not_overwritten(tmp_path, ppo_run):
+    with pytest.raises(runs.RunFolderError, match="exists: continue it with --resume"):
+        train.main(["--config", _tiny_config(tmp_path, "ppo"), "--out", str(ppo_run.parent), "--no-progress"])
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--config", "nonexistent.yaml"], "config file nonexistent.yaml does not exist"),
+        (["--config", "{config}", "--seed", "-1"], "--seed -1 must be an integer >= 0"),
+        (["--config", "{config}", "--timesteps", "0"], "--timesteps 0 must be at least 1"),
+        (["--config", "{config}", "--eval-freq", "0"], "--eval-freq 0 must be at least 1"),
+        (["--config", "{bad}"], "gamma = 2.0 must be a number in"),
+        (["--config", "{config}", "--seed", "x"], "argument --seed: invalid int value: 'x'"),
+        (["--config", "{config}", "--algo", "a2c"], "argument --algo: invalid choice: 'a2c'"),
+        (["--resume", "{out}/nowhere"], "run folder .*nowhere does not exist"),
+        (
+            ["--resume", "{out}/nowhere", "--seed", "2"],
+            "continues a run with its own config, seed and folder: leave out --seed",
+        ),
+        ([], "give --config CONFIG"),
+    ],
+)
+def test_training_mistakes_are_one_line_and_leave_nothing_behind(tmp_path, capsys, argv, message):
+    import re
+
+    (tmp_path / "bad").mkdir()
+    paths = {
+        "config": _tiny_config(tmp_path, "ppo"),
+        "bad": _tiny_config(tmp_path / "bad", "ppo", gamma=2.0),
+        "out": str(tmp_path / "out"),
+    }
+    argv = [a.format(**paths) for a in argv]
+    if "--resume" not in argv:
+        argv += ["--out", paths["out"]]
+    assert re.search(message, _cli_error(train.main, argv, capsys))
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_installed_command_reports_a_missing_config_in_one_line(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", "scripts.train", "--config", str(tmp_path / "nonexistent.yaml")],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        f"train: error: config file {tmp_path}/nonexistent.yaml does not exist"
+    ]
 
 
 def test_config_saved_in_the_run_is_the_resolved_one(tmp_path):
@@ -157,16 +388,58 @@ def test_config_saved_in_the_run_is_the_resolved_one(tmp_path):
     assert saved == expected
 
 
-def test_ship_and_compare_a_trained_policy(tmp_path, monkeypatch):
+def test_sb3_logs_go_to_pytests_temporary_directory(tmp_path_factory):
+    from stable_baselines3.common.logger import configure
+
+    logger = configure(None, [])
+    assert str(tmp_path_factory.getbasetemp()) in logger.get_dir()
+
+
+# --- model folders and shipping --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("remove", "message"),
+    [
+        ("config.yaml", "config.yaml is missing"),
+        ("normalization.npz", "normalization.npz is missing"),
+        ("model.zip", "model.zip is missing"),
+        ("run.json", "run.json is missing"),
+    ],
+)
+def test_an_incomplete_model_folder_is_refused_naming_the_file(tmp_path, monkeypatch, ppo_run, capsys, remove, message):
     import agents
     from agents import make_agent
-    from scripts import compare, ship
 
+    run = _copy(ppo_run, tmp_path)
+    (run / remove).unlink()
+    with pytest.raises(MissingFileError, match=message):
+        SB3Agent(run)
+    with pytest.raises(MissingFileError, match=message):
+        make_agent(f"mine={run}", None)
     monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
-    run = _train(tmp_path, "ppo")
-    ship.main([str(run)])
+    assert message in _cli_error(ship.main, [str(run)], capsys)
+    assert not (tmp_path / "models").exists()
+
+
+def test_an_old_pickled_statistics_file_is_not_loaded(tmp_path, ppo_run):
+    run = _copy(ppo_run, tmp_path)
+    (run / "normalization.npz").unlink()
+    (run / "vecnormalize.pkl").write_bytes(b"not read")
+    with pytest.raises(MissingFileError, match=r"vecnormalize\.pkl .* is not loaded: convert it once"):
+        SB3Agent(run)
+
+
+def test_ship_and_compare_a_trained_policy(tmp_path, monkeypatch, ppo_run):
     import gymnasium as gym
 
+    import agents
+    from agents import make_agent
+    from scripts import compare
+
+    monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
+    target = ship.main([str(ppo_run)])
+    assert sorted(p.name for p in target.iterdir()) == sorted(runs.read_model_folder(ppo_run).files)
     env = gym.make(ENV)
     agent = make_agent("ppo", env)
     obs, _ = env.reset(seed=0)
@@ -177,31 +450,43 @@ def test_ship_and_compare_a_trained_policy(tmp_path, monkeypatch):
     assert (tmp_path / "cmp" / "learning_curves.png").exists()
 
 
-def test_ship_chooses_among_seeds_by_their_last_training_evaluations(tmp_path, monkeypatch):
+def test_ship_refuses_a_model_that_does_not_load_and_replaces_nothing(tmp_path, monkeypatch, ppo_run, capsys):
     import agents
-    from scripts import ship
 
     monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
-    runs = [_train(tmp_path, "ppo", seed=seed) for seed in (0, 1)]
-    scores = [ship.validation_score(run, 2) for run in runs]
-    target = ship.main([*map(str, runs), "--last", "2"])
-    best = runs[int(np.argmax(scores))]
+    shipped = ship.main([str(ppo_run)])
+    before = {p.name: p.read_bytes() for p in shipped.iterdir()}
+    broken = _copy(ppo_run, tmp_path / "broken")
+    (broken / "model.zip").write_bytes((broken / "model.zip").read_bytes()[:1000])
+    message = _cli_error(ship.main, [str(broken)], capsys)
+    assert "the model does not load or act" in message and "nothing shipped" in message
+    assert {p.name: p.read_bytes() for p in shipped.iterdir()} == before
+    assert sorted(p.name for p in shipped.parent.iterdir()) == ["ppo"]  # no staging folder left
+
+
+def test_ship_chooses_among_seeds_by_their_last_training_evaluations(tmp_path, monkeypatch, ppo_run):
+    import agents
+
+    monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
+    runs_ = [ppo_run, _train(tmp_path, "ppo", seed=1)]
+    scores = [ship.validation_score(run, 2) for run in runs_]
+    target = ship.main([*map(str, runs_), "--last", "2"])
+    best = runs_[int(np.argmax(scores))]
     assert (target / "run.json").read_text() == (best / "run.json").read_text()
-    with pytest.raises(SystemExit):
-        ship.main([str(runs[0]), str(_train(tmp_path, "sac"))])  # one algorithm at a time
+    with pytest.raises(UserError, match="mix algorithms"):
+        ship.main([str(ppo_run), str(_train(tmp_path, "sac"))])  # one algorithm at a time
 
 
-def test_evaluate_a_run_directory_beside_the_lqr(tmp_path):
+def test_evaluate_a_run_directory_beside_the_lqr(tmp_path, ppo_run):
     from scripts import evaluate
 
-    run = _train(tmp_path, "ppo")
     out = tmp_path / "eval"
-    argv = ["--agents", f"lqr,mine={run}", "--suite", "nominal", "--episodes", "2", "--workers", "1", "--out"]
+    argv = ["--agents", f"lqr,mine={ppo_run}", "--suite", "nominal", "--episodes", "2", "--workers", "1", "--out"]
     results = evaluate.main([*argv, str(out)])
     assert set(results["nominal"]) == {"lqr", "mine"}
     assert "paired_return_difference_vs_lqr" in results["nominal"]["mine"]
     with pytest.raises(SystemExit):
-        evaluate.main(["--agents", f"ppo={run}", "--out", str(out)])  # a label must not hide a shipped agent
+        evaluate.main(["--agents", f"ppo={ppo_run}", "--out", str(out)])  # a label must not hide a shipped agent
 
 
 @pytest.mark.parametrize("name", ["ppo", "sac"])
@@ -212,8 +497,9 @@ def test_shipped_models_load_and_act(name):
     from agents import make_agent
 
     folder = agents.MODELS_DIR / name
-    for file in ("model.zip", "vecnormalize.pkl", "config.yaml", "run.json", "learning_curve.csv"):
+    for file in ("model.zip", "normalization.npz", "config.yaml", "run.json", "learning_curve.csv"):
         assert (folder / file).exists(), file
+    assert not (folder / "vecnormalize.pkl").exists()  # no pickle of ours is shipped
     env = gym.make(ENV)
     agent = make_agent(name, env)
     obs, _ = env.reset(seed=0)
@@ -228,15 +514,20 @@ def test_shipped_models_load_and_act(name):
     assert np.std(actions) > 0.0  # it reacts to what it observes
     shipped = yaml.safe_load((folder / "config.yaml").read_text())
     assert shipped == _raw(name)  # the shipped model was trained from configs/<name>.yaml as it is
+    cfg = load_config(f"configs/{name}.yaml")
+    assert json.loads((folder / "run.json").read_text())["timesteps_done"] == cfg.timesteps_to_train(0)
+
+
+# --- shaping and the slew limit --------------------------------------------------------------------------
 
 
 def test_altitude_potential_is_validated():
     raw = _raw("ppo")
     raw[ENV]["altitude_potential"] = -1.0
-    with pytest.raises(ValueError, match=r"altitude_potential = -1.0 is outside the allowed range"):
+    with pytest.raises(ConfigError, match=r"altitude_potential = -1.0 must be a number in \[0, inf\)"):
         parse_config(raw, "ppo")
     raw[ENV]["altitude_potential"] = "100"
-    with pytest.raises(ValueError, match="altitude_potential = '100' must be a number"):
+    with pytest.raises(ConfigError, match="altitude_potential = '100' must be a number"):
         parse_config(raw, "ppo")
 
 
@@ -283,16 +574,12 @@ def test_shaping_adds_a_telescoping_potential(weight):
         assert np.all(added == 0.0)
 
 
-def test_sb3_agent_applies_the_slew_limit_it_was_trained_with(tmp_path):
-    import shutil
-
-    run = _train(tmp_path, "ppo")
-    limited = tmp_path / "limited"
-    shutil.copytree(run, limited)
+def test_sb3_agent_applies_the_slew_limit_it_was_trained_with(tmp_path, ppo_run):
+    limited = _copy(ppo_run, tmp_path)
     raw = yaml.safe_load((limited / "config.yaml").read_text())
     raw[ENV]["env_kwargs"] = {"action_rate_limit_per_s": 0.02}
     (limited / "config.yaml").write_text(yaml.safe_dump(raw))
-    free, slewed = SB3Agent(run), SB3Agent(limited)
+    free, slewed = SB3Agent(ppo_run), SB3Agent(limited)
     assert free.max_step is None and slewed.max_step == pytest.approx(0.01)
     obs = np.zeros((64, 10), dtype=np.float32)
     obs[:, 0] = np.linspace(-5, 5, 64)  # altitude errors from -50 to +50 km

@@ -1,0 +1,352 @@
+"""Training Stable-Baselines3 agents on AtmoTether-v0 from a validated config, into a run folder.
+
+:func:`start_run` trains a new run, :func:`resume_run` continues one from its newest intact checkpoint; the
+folder's format is :mod:`agents.runs`. Training uses the batched
+:class:`~tether_env.envs.sb3.AtmoTetherSB3VecEnv` with ``VecMonitor`` (the task's own returns), the
+training-only reward shaping if the config asks (:mod:`agents.shaping`) and ``VecNormalize`` if the config
+asks; evaluation a separate batch on seeds of its own; torch one thread (faster on this CPU: see the
+benchmark).
+
+* The budget: training stops at a whole rollout (``n_steps * n_envs`` for PPO, ``train_freq * n_envs`` for
+  SAC) as near ``n_timesteps`` as there is one, within half a rollout (:meth:`TrainConfig.timesteps_to_train`).
+* Evaluations every ``eval_freq`` steps (on the grid ``k * (eval_freq // n_envs) * n_envs``, kept across
+  resumes) and one at the end if the last step is not on the grid, so every run has a learning curve.
+* Checkpoints every ``checkpoint_freq`` steps, at the start of a rollout (the policy then has learned from
+  every step counted), at the end, and on Ctrl-C.
+* A resume extends the run to a new budget if given one, keeps its settings, the best model unless a new
+  evaluation beats it, and the evaluation history up to the checkpoint it resumes from.
+* The run folder is locked while training; a new run's folder is created only once the config, the
+  arguments and the model have been checked, so a failed start leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize, sync_envs_normalization
+
+from agents import runs
+from agents.cli import MissingFileError
+from agents.config import ConfigError, TrainConfig, algorithm_class
+from agents.provenance import git_commit, package_versions
+from agents.shaping import PotentialShaping
+from tether_env.envs.sb3 import AtmoTetherSB3VecEnv, check_seed
+
+log = logging.getLogger(__name__)
+
+EVAL_ENVS = 4
+EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes never share seeds with training ones
+TORCH_THREADS = 1
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """How often a run evaluates and checkpoints; saved in ``run.json`` and kept by every resume.
+
+    :param eval_freq: environment steps between evaluations (>= 1).
+    :param eval_episodes: episodes per evaluation (>= 1).
+    :param checkpoint_freq: environment steps between checkpoints (>= 1).
+    """
+
+    eval_freq: int = 50_000
+    eval_episodes: int = 8
+    checkpoint_freq: int = 500_000
+
+    def __post_init__(self) -> None:
+        for name, value in asdict(self).items():
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"{name} = {value!r} must be an integer >= 1")
+
+
+def make_env(cfg: TrainConfig, n_envs: int, seed: int, training: bool, normalize: bool = True) -> VecEnv:
+    """The batched VecEnv with VecMonitor, the reward shaping if the config asks, and (if ``normalize``)
+    a fresh VecNormalize if the config asks; seeded with ``seed``.
+
+    :param training: False for an evaluation env: no shaping term (the wrapper stays, with weight 0, since
+        SB3 syncs the statistics by walking both wrapper chains side by side) and no reward normalisation.
+    """
+    base = AtmoTetherSB3VecEnv(n_envs, **cfg.env_kwargs)
+    venv: VecEnv = VecMonitor(base)
+    if cfg.altitude_potential > 0 or cfg.plate_potential > 0:
+        scale = 1.0 if training else 0.0
+        venv = PotentialShaping(
+            venv,
+            scale * cfg.altitude_potential,
+            scale * cfg.plate_potential,
+            cfg.gamma,
+            base.task.config.max_altitude_error_km,
+        )
+    venv.seed(seed)
+    if normalize and cfg.normalize is not None:
+        options = dict(cfg.normalize)
+        if not training:
+            options["norm_reward"] = False
+        venv = VecNormalize(venv, training=training, **options)
+    return venv
+
+
+@dataclass
+class _Clock:
+    """Training wall-clock seconds: those of earlier segments plus this one's."""
+
+    offset: float = 0.0
+    start: float = field(default_factory=time.perf_counter)
+
+    def elapsed(self) -> float:
+        return self.offset + time.perf_counter() - self.start
+
+
+class _Evaluation(BaseCallback):
+    """Evaluates every ``every`` calls (``n_calls`` continues from the steps already done), records the
+    history, and saves a new best model; :meth:`evaluate` can also be called after ``learn``."""
+
+    def __init__(
+        self,
+        run: Path,
+        eval_env: VecEnv,
+        every: int,
+        episodes: int,
+        history: runs.EvaluationHistory,
+        best: float,
+        clock: _Clock,
+    ) -> None:
+        super().__init__()
+        self.run, self.eval_env, self.every, self.episodes = run, eval_env, every, episodes
+        self.history, self.best, self.clock = history, best, clock
+
+    def _init_callback(self) -> None:
+        self.n_calls = self.model.num_timesteps // self.training_env.num_envs
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.every == 0:
+            self.evaluate()
+        return True
+
+    def evaluate(self) -> None:
+        """One evaluation of the current policy (the same calls as SB3's ``EvalCallback``)."""
+        if self.model.get_vec_normalize_env() is not None:
+            sync_envs_normalization(self.model.get_env(), self.eval_env)
+        rewards, lengths = evaluate_policy(
+            self.model, self.eval_env, n_eval_episodes=self.episodes, deterministic=True, return_episode_rewards=True
+        )
+        steps = self.model.num_timesteps
+        self.history.append(steps, self.clock.elapsed(), rewards, lengths)
+        self.history.save(self.run)
+        mean = float(np.mean(rewards))
+        self.logger.record("eval/mean_reward", mean)
+        self.logger.record("eval/mean_ep_length", float(np.mean(lengths)))
+        self.logger.record("time/total_timesteps", steps, exclude="tensorboard")
+        self.logger.dump(steps)
+        if mean > self.best:
+            self.best = mean
+            runs.save_best(self.model, self.run, steps, mean)
+
+
+class _Checkpoints(BaseCallback):
+    """A checkpoint when a rollout starts past the next multiple of ``every`` steps."""
+
+    def __init__(self, run: Path, every: int, clock: _Clock) -> None:
+        super().__init__()
+        self.run, self.every, self.clock = run, every, clock
+
+    def _init_callback(self) -> None:
+        self._saved = self.model.num_timesteps // self.every
+
+    def _on_rollout_start(self) -> None:
+        if self.model.num_timesteps // self.every > self._saved:
+            runs.save_checkpoint(self.model, self.run, self.clock.elapsed())
+            self._saved = self.model.num_timesteps // self.every
+
+    def _on_step(self) -> bool:
+        return True
+
+
+def _learn(
+    model: Any,
+    cfg: TrainConfig,
+    run: Path,
+    settings: TrainSettings,
+    eval_env: VecEnv,
+    history: runs.EvaluationHistory,
+    clock: _Clock,
+    steps: int,
+    progress: bool,
+) -> Any:
+    """Learn ``steps`` more, evaluate at the end if needed, and save the model; Ctrl-C checkpoints and re-raises."""
+    new = model.num_timesteps == 0
+    evaluation = _Evaluation(
+        run,
+        eval_env,
+        max(1, settings.eval_freq // cfg.n_envs),
+        settings.eval_episodes,
+        history,
+        runs.best_return(run),
+        clock,
+    )
+    callbacks = CallbackList([evaluation, _Checkpoints(run, settings.checkpoint_freq, clock)])
+
+    def record() -> None:
+        info = runs.read_info(run)
+        info["wall_s"] = clock.elapsed()
+        info["timesteps_done"] = int(model.num_timesteps)
+        runs.write_info(run, info)
+
+    try:
+        model.learn(
+            steps, callback=callbacks, progress_bar=progress, reset_num_timesteps=new, tb_log_name=cfg.algorithm
+        )
+        if not history.timesteps or history.timesteps[-1] != model.num_timesteps:
+            evaluation.evaluate()
+    except KeyboardInterrupt:
+        log.warning("interrupted: saving a checkpoint at %d timesteps", model.num_timesteps)
+        runs.save_checkpoint(model, run, clock.elapsed())
+        record()
+        raise
+    runs.save_checkpoint(model, run, clock.elapsed())
+    runs.save_final(model, run)
+    record()
+    log.info("trained %s to %d timesteps in %s", cfg.algorithm, model.num_timesteps, run)
+    return model
+
+
+def start_run(
+    cfg: TrainConfig,
+    run: str | Path,
+    seed: int,
+    settings: TrainSettings | None = None,
+    command: str = "",
+    config_path: str | None = None,
+    progress: bool = True,
+) -> Any:
+    """Train a new run in the folder ``run``, which must not exist.
+
+    :param cfg: the validated config.
+    :param run: the run folder to create.
+    :param seed: the training seed (>= 0); evaluation uses ``seed + EVAL_SEED_OFFSET``.
+    :param settings: evaluation and checkpoint frequencies.
+    :param command: the command line, for ``run.json``.
+    :param config_path: the config file it came from, for ``run.json``.
+    :param progress: show a progress bar.
+    :return: the trained model.
+    """
+    run = Path(run)
+    settings = settings or TrainSettings()
+    try:
+        check_seed(seed)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    if run.exists():
+        raise runs.RunFolderError(f"{run} exists: continue it with --resume {run}, or choose another --out or --seed")
+    torch.set_num_threads(TORCH_THREADS)
+    venv = make_env(cfg, cfg.n_envs, seed, training=True)
+    eval_env = make_env(cfg, EVAL_ENVS, seed + EVAL_SEED_OFFSET, training=False)
+    kwargs = cfg.algorithm_kwargs()
+    cls = algorithm_class(cfg.algorithm)
+    model = cls(
+        "MlpPolicy", venv, seed=seed, device="cpu", verbose=0, tensorboard_log=str(run / runs.TENSORBOARD), **kwargs
+    )
+    try:
+        run.mkdir(parents=True)  # only now: everything above has been checked
+    except FileExistsError:
+        raise runs.RunFolderError(
+            f"{run} was just created by another process; choose another --out or --seed"
+        ) from None
+    try:
+        with runs.locked(run):
+            runs.write_config(run, cfg)
+            info = {
+                "algorithm": cfg.algorithm,
+                "seed": seed,
+                "config": config_path,
+                "command": command,
+                "git_commit": git_commit(),
+                "versions": package_versions(),
+                "torch_threads": TORCH_THREADS,
+                "n_timesteps": cfg.n_timesteps,
+                **asdict(settings),
+            }
+            runs.write_info(run, info)
+            return _learn(
+                model,
+                cfg,
+                run,
+                settings,
+                eval_env,
+                runs.EvaluationHistory(),
+                _Clock(),
+                cfg.timesteps_to_train(0),
+                progress,
+            )
+    except BaseException:
+        if not runs.checkpoints(run):  # nothing worth keeping
+            shutil.rmtree(run, ignore_errors=True)
+        raise
+
+
+def resume_run(
+    run: str | Path,
+    n_timesteps: int | None = None,
+    command: str = "",
+    progress: bool = True,
+    **settings: int,
+) -> Any:
+    """Continue the run in ``run`` from its newest checkpoint that loads.
+
+    :param run: the run folder.
+    :param n_timesteps: a new budget (total steps) to extend the run to; by default its own.
+    :param command: the command line, for ``run.json``.
+    :param progress: show a progress bar.
+    :param settings: fields of :class:`TrainSettings`; each must equal the run's own (a run keeps them).
+    :return: the trained model.
+    """
+    run = Path(run)
+    if not run.is_dir():
+        raise MissingFileError(f"run folder {run} does not exist")
+    with runs.locked(run):
+        info = runs.read_info(run)
+        cfg = runs.read_config(run, info["algorithm"])
+        saved = {key: info.get(key) for key in asdict(TrainSettings())}
+        if None in saved.values():
+            raise runs.RunFolderError(f"{run}/run.json lacks the run's settings {sorted(saved)}: it cannot be resumed")
+        own = TrainSettings(**saved)
+        for name, value in settings.items():
+            if name not in saved:
+                raise TypeError(f"resume_run() got an unexpected keyword argument {name!r}")
+            if value != saved[name]:
+                raise runs.RunFolderError(
+                    f"{name} = {value!r} differs from the run's own {saved[name]!r} (run.json): a resumed run "
+                    "keeps its settings"
+                )
+        if n_timesteps is not None:
+            cfg = cfg.with_timesteps(n_timesteps)
+        torch.set_num_threads(TORCH_THREADS)
+        venv = make_env(cfg, cfg.n_envs, info["seed"], training=True, normalize=False)
+        eval_env = make_env(cfg, EVAL_ENVS, info["seed"] + EVAL_SEED_OFFSET, training=False)
+        cls = algorithm_class(cfg.algorithm)
+        tb = str(run / runs.TENSORBOARD)
+        model, ckpt = runs.load_checkpoint(run, cls, venv, cfg.normalize is not None, tensorboard_log=tb)
+        steps = cfg.timesteps_to_train(ckpt.timesteps)
+        if steps == 0:
+            raise runs.RunFolderError(
+                f"{run} has trained {ckpt.timesteps} steps of its n_timesteps = {cfg.n_timesteps}: nothing to "
+                f"resume; extend it with --timesteps N, N > {ckpt.timesteps}"
+            )
+        log.info("resuming %s at %d timesteps, to %d", run, ckpt.timesteps, ckpt.timesteps + steps)
+        history = runs.EvaluationHistory.load(run).until(ckpt.timesteps)
+        history.save(run)
+        runs.write_config(run, cfg)
+        info["n_timesteps"] = cfg.n_timesteps
+        info.setdefault("resumes", []).append(
+            {"command": command, "from_timesteps": ckpt.timesteps, "git_commit": git_commit()}
+        )
+        runs.write_info(run, info)
+        return _learn(model, cfg, run, own, eval_env, history, _Clock(offset=ckpt.wall_s), steps, progress)
