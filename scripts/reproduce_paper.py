@@ -4,10 +4,41 @@
 
 writes into ``--out``:
 
-* ``report.json``: every computed number (keys documented in the README);
-* ``report.md``: the paper's published numbers beside ours, with relative differences;
+* ``report.json``: every computed number (keys documented in the README; the ``orbit`` section below);
+* ``report.md``: the paper's published numbers beside ours, with relative differences, and the whole-orbit
+  section;
 * ``fig03_equilibria.png`` ... ``fig11_lqr_bulge.png``: the content of the paper's Fig. 3 to 11;
+* ``fig12_orbit_phases.png``: the paper's continuous LQR over two orbits at every apex phase of the bulge, for
+  the thrust held (the paper's case) and following the bulge: the error after the recovery, and when a run
+  was lost;
+* ``fig13_orbit_mechanism.png``: why the held thrust loses the probe: one failing run (apex pi/2, +10 km)
+  beside the same run with bulge-tracking thrust (altitude error, lambda, tether angle, tension, energy
+  rate, thrust and drag power), and the quasi-static trim lambda(f), theta_t(f) with the region where no
+  held-thrust trim exists;
 * ``fig10_timeseries.csv`` and ``fig11_timeseries.csv``: the closed-loop runs.
+
+Options: ``--orbits`` (length of the Fig. 10/11 runs, >= 3) and ``--orbit-phases N`` (apex phases of the
+whole-orbit sweep, default 8). The whole command takes about 12 s on the project's 2-core machine (measured),
+of which the whole-orbit section takes about 7 s (32 two-orbit runs: 3 s).
+
+``report.json["orbit"]`` (:mod:`tether_env.analysis.orbit`; NaN written as null):
+
+* ``bulge_amplitude``, ``orbits``, ``orbital_period_s``, ``recovery_s``, ``hold_tolerance_km``,
+  ``apex_phases_rad``, ``offsets_km``, ``sweep_wall_time_s``: the set-up;
+* ``runs[law]`` for law in ``held``, ``bulge_tracking``: one row per offset and phase, with ``apex_phase_rad``,
+  ``offset_km``, ``termination`` ("" or slack_tether / flipped_probe / altitude_error / non_finite),
+  ``termination_time_s``, ``max_error_after_recovery_km``, ``residual_oscillation_km`` (half peak-to-peak
+  over the last orbit, null when the run stopped), ``holds_within_1km``, ``wall_time_s``;
+* ``summary[law]``: ``runs``, ``hold``, ``terminated``, ``reasons``, ``max_error_after_recovery_km`` (over
+  the runs that ran to the end), ``failing_phases_rad``, ``worst`` (a row), ``wall_time_s``;
+* ``mechanism_case``: the runs of Fig. 13 (``apex_phase_rad``, ``offset_km``, and a row per law);
+* ``trim``: ``density_factors``; ``held`` and ``bulge_tracking`` (per factor: ``lambda``, ``theta_t_rad``,
+  ``theta_t_deviation_rad``, ``theta_p_rad``, ``phidot_rad_s``, ``phidot_relative_change``, ``residual``, or
+  null where no trim exists on the branch from f = 1); ``held_fold`` and ``bulge_tracking_fold`` (the trim at
+  the largest f with one, null when none up to 1.4); ``held_branch_in_lambda`` (the branch traced in lambda,
+  through the fold); ``held_min_residual_beyond_fold`` (per f beyond the fold: ``min_residual`` over the whole
+  admissible box, its ``residuals`` by component, ``roots`` found); ``orbit_fraction_above_fold`` (the part
+  of each orbit where the bulge factor exceeds the fold's).
 """
 
 from __future__ import annotations
@@ -35,12 +66,30 @@ from tether_env.analysis.lqr import (
     PAPER_Q,
     PAPER_R,
     ClosedLoopRun,
+    LQRDesign,
     altitude_metrics,
     design_lqr,
     simulate_linear,
     simulate_nonlinear,
 )
 from tether_env.analysis.modes import MODES, controllability, modal_analysis
+from tether_env.analysis.orbit import (
+    HOLD_TOLERANCE_KM,
+    RECOVERY_S,
+    OrbitRun,
+    Trim,
+    evenly_spaced_phases,
+    min_trim_residual,
+    orbit_plant,
+    orbit_run,
+    orbital_period_s,
+    phase_sweep,
+    run_diagnostics,
+    sweep_summary,
+    trim_fold,
+    trim_lambda_curve,
+    trim_sweep,
+)
 from tether_env.physics.model import simulate_ivp
 from tether_env.physics.params import TetherModel
 from tether_env.physics.state import THETA_P, THETA_T, R
@@ -306,6 +355,329 @@ def _fig_closed_loop(run: ClosedLoopRun, linear: ClosedLoopRun | None, eq: Equil
     plt.close(fig)
 
 
+# ---------------------------------------------------------------------------------------------- whole orbit
+
+THRUST_LAWS = ("held", "bulge_tracking")
+ORBIT_RUN_ORBITS = 2.0
+ORBIT_OFFSETS_M = (0.0, 10e3)
+MECHANISM_PHASE_RAD = 0.5 * math.pi  # the failing held-thrust case shown in Fig. 13, from +10 km
+MECHANISM_OFFSET_M = 10e3
+TRIM_FACTORS = tuple(round(0.6 + 0.01 * i, 2) for i in range(81))
+TRIM_RESIDUAL_FACTORS = (1.077, 1.1, 1.2, 1.3, 1.4)
+LAW_STYLE = {
+    "held": {"color": "tab:red", "label": "thrust held"},
+    "bulge_tracking": {"color": "tab:blue", "label": "thrust tracks the bulge"},
+}
+OFFSET_MARKER = {0.0: ("o", "0 km start"), 10e3: ("s", "+10 km start")}
+REASON_COLOR = {
+    "slack_tether": "tab:red",
+    "flipped_probe": "tab:purple",
+    "altitude_error": "tab:orange",
+    "non_finite": "k",
+}
+
+
+def _json_safe(value):
+    """NaN and infinities as None, recursively (report.json stays standard JSON in this section)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def _orbit_section(design: LQRDesign, n_phases: int, out: Path) -> tuple[dict, list[str]]:
+    """The whole-orbit sweep, the mechanism case, the quasi-static trims, Fig. 12 and Fig. 13."""
+    eq = design.linear_model.equilibrium
+    period = orbital_period_s(eq)
+    phases = evenly_spaced_phases(n_phases)
+    start = time.perf_counter()
+    sweeps = {law: phase_sweep(design, phases, ORBIT_OFFSETS_M, law, BULGE, ORBIT_RUN_ORBITS) for law in THRUST_LAWS}
+    sweep_s = time.perf_counter() - start
+    cases = {
+        law: orbit_run(design, MECHANISM_PHASE_RAD, MECHANISM_OFFSET_M, law, BULGE, ORBIT_RUN_ORBITS)
+        for law in THRUST_LAWS
+    }
+    diagnostics = {
+        law: run_diagnostics(case.run, design, orbit_plant(eq.model, law, MECHANISM_PHASE_RAD, BULGE))
+        for law, case in cases.items()
+    }
+    trims = {law: trim_sweep(eq, TRIM_FACTORS, law) for law in THRUST_LAWS}
+    fold = trim_fold(eq, "held")
+    lambdas = [round(-1.0 + 0.01 * i, 2) for i in range(201)]
+    curve = [c for c in trim_lambda_curve(eq, lambdas, "held") if c is not None]
+    beyond = [
+        min_trim_residual(eq, f, "held") for f in TRIM_RESIDUAL_FACTORS if fold is None or f > fold.density_factor
+    ]
+    tracking_fold = trim_fold(eq, "bulge_tracking")
+    f_star = fold.density_factor if fold is not None else math.inf
+    above = math.acos(min(1.0, (f_star - 1.0) / BULGE)) / math.pi if math.isfinite(f_star) else 0.0
+    figures = ["fig12_orbit_phases.png", "fig13_orbit_mechanism.png"]
+    _fig_orbit_phases(sweeps, period, out / figures[0])
+    _fig_orbit_mechanism(cases, diagnostics, eq, trims, curve, fold, out / figures[1])
+    section = {
+        "bulge_amplitude": BULGE,
+        "orbits": ORBIT_RUN_ORBITS,
+        "orbital_period_s": period,
+        "recovery_s": RECOVERY_S,
+        "hold_tolerance_km": HOLD_TOLERANCE_KM,
+        "apex_phases_rad": phases.tolist(),
+        "offsets_km": [o / 1e3 for o in ORBIT_OFFSETS_M],
+        "sweep_wall_time_s": sweep_s,
+        "runs": {law: [r.as_dict() for r in runs] for law, runs in sweeps.items()},
+        "summary": {law: sweep_summary(runs) for law, runs in sweeps.items()},
+        "mechanism_case": {
+            "apex_phase_rad": MECHANISM_PHASE_RAD,
+            "offset_km": MECHANISM_OFFSET_M / 1e3,
+            **{law: case.as_dict() for law, case in cases.items()},
+        },
+        "trim": {
+            "density_factors": list(TRIM_FACTORS),
+            "held": [t.as_dict() if t is not None else None for t in trims["held"]],
+            "bulge_tracking": [t.as_dict() if t is not None else None for t in trims["bulge_tracking"]],
+            "held_fold": fold.as_dict() if fold is not None else None,
+            "bulge_tracking_fold": tracking_fold.as_dict() if tracking_fold is not None else None,
+            "held_branch_in_lambda": [c.as_dict() for c in curve],
+            "held_min_residual_beyond_fold": beyond,
+            "orbit_fraction_above_fold": above,
+        },
+    }
+    return _json_safe(section), figures
+
+
+def _fig_orbit_phases(sweeps: dict[str, list[OrbitRun]], period: float, path: Path) -> None:
+    fig, axes = plt.subplots(2, 2, figsize=(12, 7.5), sharex=True, gridspec_kw={"height_ratios": (1.4, 1.0)})
+    ticks = np.arange(0, 2 * np.pi + 0.01, np.pi / 4)
+    tick_labels = ["0", "pi/4", "pi/2", "3pi/4", "pi", "5pi/4", "3pi/2", "7pi/4", "2pi"]
+    for col, (law, runs) in enumerate(sweeps.items()):
+        top, bottom = axes[0, col], axes[1, col]
+        for offset, (marker, label) in OFFSET_MARKER.items():
+            mine = [r for r in runs if r.offset_m == offset]
+            shift = 0.05 if offset else -0.05
+            ok = [r for r in mine if not r.termination]
+            lost = [r for r in mine if r.termination]
+            if ok:
+                top.plot(
+                    [r.apex_phase_rad + shift for r in ok],
+                    [r.max_error_after_recovery_km for r in ok],
+                    marker,
+                    color="tab:green",
+                    ms=8,
+                    label=f"{label}, ran to the end",
+                )
+                bottom.plot(
+                    [r.apex_phase_rad + shift for r in ok],
+                    [r.run.t[-1] / period for r in ok],
+                    marker,
+                    color="tab:green",
+                    ms=8,
+                    label=f"{label}, ran to the end",
+                )
+            if lost:
+                top.plot(
+                    [r.apex_phase_rad + shift for r in lost],
+                    [r.max_error_after_recovery_km for r in lost],
+                    marker,
+                    color="tab:red",
+                    mfc="none",
+                    mew=2,
+                    ms=8,
+                    label=f"{label}, lost (max until the stop)",
+                )
+            for reason in sorted({r.termination for r in lost}):
+                these = [r for r in lost if r.termination == reason]
+                bottom.plot(
+                    [r.apex_phase_rad + shift for r in these],
+                    [r.termination_time_s / period for r in these],
+                    marker,
+                    color=REASON_COLOR.get(reason, "k"),
+                    ms=8,
+                    label=f"{label}, lost: {reason.replace('_', ' ')}",
+                )
+        top.axhline(HOLD_TOLERANCE_KM, color="k", ls="--", lw=1)
+        top.text(
+            0.01, HOLD_TOLERANCE_KM * 1.1, "paper's claim: within 1 km", fontsize=8, transform=top.get_yaxis_transform()
+        )
+        top.set_yscale("log")
+        top.set_ylim(0.1, 30)
+        held = sum(r.holds() for r in runs)
+        top.set_title(f"{LAW_STYLE[law]['label']}: {held} of {len(runs)} runs hold within 1 km")
+        top.set_ylabel(f"max |altitude error| after {RECOVERY_S:.0f} s (km)")
+        bottom.set_ylim(0, ORBIT_RUN_ORBITS * 1.1)
+        bottom.set_ylabel("end of the run (orbits)")
+        bottom.set_xlabel("bulge apex longitude ahead of the start (rad)")
+        bottom.set_xticks(ticks)
+        bottom.set_xticklabels(tick_labels)
+        for a in (top, bottom):
+            a.grid(alpha=0.3)
+            a.legend(fontsize=7, loc="lower right" if a is bottom else "upper right", ncol=2 if a is bottom else 1)
+    fig.suptitle(
+        f"The paper's continuous LQR over {ORBIT_RUN_ORBITS:g} orbits with a {100 * BULGE:.0f}% diurnal bulge, "
+        "at every apex phase",
+        fontsize=12,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _shade_above_fold(ax, t_h: np.ndarray, f: np.ndarray, f_star: float) -> None:
+    """Shade the times where the bulge factor exceeds the held-thrust trim's limit."""
+    above = np.concatenate([[0], (f > f_star).astype(int), [0]])
+    edges = np.flatnonzero(np.diff(above))
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        ax.axvspan(t_h[a], t_h[b - 1], color="tab:red", alpha=0.1, lw=0)
+
+
+def _fig_orbit_mechanism(cases, diagnostics, eq: Equilibrium, trims, curve: list[Trim], fold, path: Path) -> None:
+    fig = plt.figure(figsize=(15, 13.5))
+    grid = fig.add_gridspec(6, 2, width_ratios=(1.6, 1.0), height_ratios=(0.6, 1, 1, 1, 1, 1))
+    left = [fig.add_subplot(grid[0, 0])]
+    left += [fig.add_subplot(grid[i, 0], sharex=left[0]) for i in range(1, 6)]
+    f_star = fold.density_factor if fold is not None else math.inf
+    factors = np.array(TRIM_FACTORS)
+
+    def trim_at(law: str, key: str, f: np.ndarray) -> np.ndarray:
+        vals = np.array([np.nan if t is None else getattr(t, key) for t in trims[law]])
+        return np.interp(f, factors, vals, left=np.nan, right=np.nan)
+
+    held = diagnostics["held"]
+    t_ref = held.t / 3600.0
+    left[0].plot(t_ref, held.bulge_factor, color="k", lw=1.2)
+    left[0].axhline(f_star, color="tab:red", ls="--", lw=1)
+    left[0].text(
+        0.005,
+        f_star + 0.01,
+        f"f* = {f_star:.4f}: no held-thrust trim above",
+        fontsize=8,
+        color="tab:red",
+        transform=left[0].get_yaxis_transform(),
+        va="bottom",
+    )
+    left[0].set_ylabel("bulge factor f\nat the probe")
+    for law, case in cases.items():
+        d = diagnostics[law]
+        style = LAW_STYLE[law]
+        t_h = d.t / 3600.0
+        stop = (
+            f" (lost: {case.termination.replace('_', ' ')} at {case.termination_time_s:.0f} s)"
+            if case.termination
+            else ""
+        )
+        left[1].plot(t_h, case.run.altitude_error_m / 1e3, color=style["color"], label=style["label"] + stop)
+        left[2].plot(t_h, case.run.lam, color=style["color"], lw=1.0, label=f"{style['label']}: applied")
+        left[2].plot(
+            t_h,
+            trim_at(law, "lam", d.bulge_factor),
+            ":",
+            color=style["color"],
+            lw=1.8,
+            label=f"{style['label']}: quasi-static trim at f(t)",
+        )
+        left[3].plot(t_h, d.theta_t_deviation_rad, color=style["color"])
+        left[3].plot(t_h, trim_at(law, "theta_t", d.bulge_factor) - eq.x[THETA_T], ":", color=style["color"], lw=1.8)
+        left[4].plot(t_h, d.tension_N, color=style["color"])
+        left[5].plot(t_h, d.energy_rate_W / 1e6, color=style["color"], label=style["label"])
+    for a in left:
+        _shade_above_fold(a, t_ref, held.bulge_factor, f_star)
+        a.grid(alpha=0.3)
+    for a in left[:-1]:
+        a.tick_params(labelbottom=False)
+    left[0].set_title(
+        "Apex at pi/2, start +10 km (Fig. 11's start). Shaded: f > f*, where no trim exists with the thrust held",
+        fontsize=10,
+    )
+    left[1].set_ylim(-5, 5)
+    left[1].text(0.005, 0.9, "starts at +10 km (off scale)", fontsize=8, transform=left[1].transAxes, va="top")
+    left[1].set_ylabel("altitude error (km)")
+    left[1].legend(fontsize=8, loc="lower left")
+    left[2].set_ylabel("lambda")
+    left[2].set_ylim(-1.1, 1.7)
+    left[2].set_yticks([-1.0, -0.5, 0.0, 0.5, 1.0])
+    left[2].axhline(0.0, color="k", lw=0.8)
+    left[2].text(
+        0.005,
+        0.05,
+        "lambda = 0: the edge-on plate's force has zero slope, lambda loses its authority",
+        fontsize=8,
+        transform=left[2].get_yaxis_transform(),
+    )
+    left[2].legend(fontsize=7, loc="upper right", ncol=2)
+    left[3].set_ylabel("theta_t - theta_t,eq (rad)\n(> 0: swung back)")
+    left[4].set_ylabel("tether tension (N)")
+    left[4].axhline(0.0, color="k", lw=0.8)
+    left[5].set_ylabel("dE/dt = thrust power\n- drag power (MW)")
+    left[5].axhline(0.0, color="k", lw=0.8)
+    left[5].set_ylim(-1.0, 1.0)
+    left[5].legend(fontsize=8, loc="lower left")
+    left[5].set_xlabel("time (h)")
+
+    right_top = fig.add_subplot(grid[0:2, 1])
+    right_mid = fig.add_subplot(grid[2:4, 1], sharex=right_top)
+    right_bot = fig.add_subplot(grid[4:6, 1])
+    second = [c for c in curve if fold is None or c.lam < fold.lam]
+    for law in THRUST_LAWS:
+        style = LAW_STYLE[law]
+        ok = [(f, t) for f, t in zip(TRIM_FACTORS, trims[law], strict=True) if t is not None]
+        right_top.plot([f for f, _ in ok], [t.lam for _, t in ok], color=style["color"], lw=2, label=style["label"])
+        right_mid.plot([f for f, _ in ok], [t.theta_t - eq.x[THETA_T] for _, t in ok], color=style["color"], lw=2)
+    right_top.plot(
+        [c.density_factor for c in second],
+        [c.lam for c in second],
+        "--",
+        color="tab:red",
+        label="thrust held: second branch (swung back)",
+    )
+    right_mid.plot(
+        [c.density_factor for c in second], [c.theta_t - eq.x[THETA_T] for c in second], "--", color="tab:red"
+    )
+    if fold is not None:
+        right_top.plot(fold.density_factor, fold.lam, "k*", ms=12, label=f"fold, f* = {fold.density_factor:.4f}")
+        right_mid.plot(fold.density_factor, fold.theta_t - eq.x[THETA_T], "k*", ms=12)
+    for a in (right_top, right_mid):
+        a.axvspan(f_star, 1.4, color="tab:red", alpha=0.1, lw=0)
+        for f in (1 - BULGE, 1 + BULGE):
+            a.axvline(f, color="k", lw=0.8, ls=":")
+        a.grid(alpha=0.3)
+    right_top.text(f_star + 0.01, 0.97, "no trim with\nthe thrust held", fontsize=9, color="tab:red", va="top")
+    right_top.set_ylabel("trim lambda")
+    right_top.set_ylim(-1.05, 1.05)
+    right_top.legend(fontsize=8, loc="lower left")
+    right_top.set_title(
+        "Quasi-static trim: probe at the equilibrium altitude, density x f\n(dotted: the 25% bulge's range of f)",
+        fontsize=10,
+    )
+    right_top.tick_params(labelbottom=False)
+    right_mid.set_ylabel("trim theta_t - theta_t,eq (rad)")
+    right_mid.set_xlabel("density factor f at the probe")
+    right_mid.set_xlim(0.6, 1.4)
+    for law in THRUST_LAWS:
+        d = diagnostics[law]
+        style = LAW_STYLE[law]
+        t_h = d.t / 3600.0
+        right_bot.plot(t_h, d.thrust_power_W / 1e6, color=style["color"], label=f"{style['label']}: thrust power")
+        right_bot.plot(
+            t_h, -d.aero_power_W / 1e6, ":", color=style["color"], lw=1.8, label=f"{style['label']}: drag power"
+        )
+    _shade_above_fold(right_bot, t_ref, held.bulge_factor, f_star)
+    right_bot.set_ylim(0.5, 2.5)
+    right_bot.set_ylabel("power (MW)")
+    right_bot.set_xlabel("time (h)")
+    right_bot.set_title("Held thrust cannot follow the drag: the energy deficit swings the tether back", fontsize=10)
+    right_bot.legend(fontsize=7, loc="upper left")
+    right_bot.grid(alpha=0.3)
+    fig.suptitle(
+        "Why the held thrust loses the probe: one input (lambda) cannot both hold the lift and balance the drag;\n"
+        "the tether swings back, lambda is driven to 0 and below (where it loses its authority), the tension decays",
+        fontsize=12,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 # ---------------------------------------------------------------------------------------------- report
 
 
@@ -430,26 +802,142 @@ def _write_markdown(path: Path, report: dict, rows: list[tuple], elapsed: float)
         "move it (the paper notes the plate's authority vanishes at lambda = 0).",
         "- Sign convention: our lambda > 0 pitches the probe nose-down with theta_p > 0; our A_n has the paper's "
         "sign pattern while our B_n and K have the opposite overall sign, so the table compares -B_n and -K.",
-        "",
-        "## Figures",
-        "",
     ]
+    lines += _orbit_markdown(report["orbit"])
+    lines += ["", "## Figures", ""]
     lines += [f"- `{name}`" for name in report["figures"]]
     path.write_text("\n".join(lines) + "\n")
+
+
+def _fmt(value: float | None, spec: str = ".2f") -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def _orbit_markdown(orbit: dict) -> list[str]:
+    """The report.md section of the whole-orbit sweep and the quasi-static trim."""
+    period = orbit["orbital_period_s"]
+    trim = orbit["trim"]
+    fold = trim["held_fold"]
+    lines = [
+        "",
+        "## Through the whole orbit",
+        "",
+        f"The paper's continuous LQR (unchanged) over {orbit['orbits']:g} orbits ({orbit['orbits'] * period:.0f} s) "
+        f"with a {100 * orbit['bulge_amplitude']:.0f}% bulge, {len(orbit['apex_phases_rad'])} apex phases "
+        f"(the apex's longitude ahead of the start) x starts {orbit['offsets_km']} km. "
+        f"'holds': ran to the end within {orbit['hold_tolerance_km']:g} km after {orbit['recovery_s']:.0f} s. "
+        "A run stops at a slack tether, a flipped probe or a 40 km error. The paper's Fig. 11 is phase 0.",
+        "",
+    ]
+    for law, summary in orbit["summary"].items():
+        worst = summary["worst"]
+        what = (
+            f"{worst['termination'].replace('_', ' ')} at {worst['termination_time_s']:.0f} s"
+            if worst["termination"]
+            else f"max error {worst['max_error_after_recovery_km']:.2f} km after the recovery"
+        )
+        lines.append(
+            f"- **{law}**: {summary['hold']} of {summary['runs']} hold (largest error among those that ran to the "
+            f"end: {_fmt(summary['max_error_after_recovery_km'])} km); stopped: {summary['reasons'] or 'none'}; "
+            f"worst: phase {worst['apex_phase_rad']:.2f} rad from {worst['offset_km']:g} km, {what}. "
+            f"Wall time {summary['wall_time_s']:.1f} s for the {summary['runs']} runs."
+        )
+    lines += [
+        "",
+        "| thrust law | apex phase (rad) | start (km) | stopped | at (s) | max error after recovery (km) "
+        "| residual, last orbit (km) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for law, runs in orbit["runs"].items():
+        for r in runs:
+            lines.append(
+                f"| {law} | {r['apex_phase_rad']:.2f} | {r['offset_km']:g} | {r['termination'] or '-'} "
+                f"| {_fmt(r['termination_time_s'], '.0f')} | {_fmt(r['max_error_after_recovery_km'])} "
+                f"| {_fmt(r['residual_oscillation_km'])} |"
+            )
+    lines += [
+        "",
+        "### Quasi-static trim",
+        "",
+        "The probe held at the equilibrium's R_p, the density scaled by f, the thrust commanded at the "
+        "equilibrium's: the (theta_t, theta_p, phidot, lambda) with every generalized acceleration zero, "
+        "continued from the equilibrium (f = 1).",
+        "",
+    ]
+    if fold is not None:
+        f_star = fold["density_factor"]
+        other = [c for c in trim["held_branch_in_lambda"] if c["lambda"] < fold["lambda"]]
+        near = min(other, key=lambda c: abs(c["density_factor"] - 1.0), default=None)
+        second = (
+            f" (at f = {near['density_factor']:.3f} it has lambda = {near['lambda']:.2f}, theta_t "
+            f"{near['theta_t_deviation_rad']:+.2f} rad)"
+            if near is not None
+            else ""
+        )
+        lines.append(
+            f"- Held thrust: the trim exists for f up to **f* = {f_star:.4f}**, where its branch folds (lambda = "
+            f"{fold['lambda']:.3f}, theta_t {fold['theta_t_deviation_rad']:+.3f} rad from the equilibrium, phidot "
+            f"{100 * fold['phidot_relative_change']:+.2f}%) into a second branch with the tether swung further back "
+            f"and lambda smaller{second}. With a {100 * orbit['bulge_amplitude']:.0f}% "
+            f"bulge the probe spends {100 * trim['orbit_fraction_above_fold']:.0f}% of every orbit where f > f*."
+        )
+        for m in trim["held_min_residual_beyond_fold"]:
+            lines.append(
+                f"  - f = {m['density_factor']:g}: smallest scaled residual over the whole admissible box "
+                f"{m['min_residual']:.1e} ({m['n_starts']} least-squares starts; largest component "
+                f"{max(m['residuals'], key=lambda k: abs(m['residuals'][k]))}): no trim on any branch."
+            )
+    tf = trim["bulge_tracking_fold"]
+    lines.append(
+        "- Bulge-tracking thrust: the trim is not the equilibrium (the drag and the thrust scale with f, the lift "
+        "does too but gravity does not, and the tether's torque balance moves), but it exists "
+        + ("over the whole sweep." if tf is None else f"up to f = {tf['density_factor']:.4f}.")
+    )
+    lines += [
+        "",
+        "| f | held: lambda | held: theta_t - eq (rad) | held: phidot change | tracking: lambda "
+        "| tracking: theta_t - eq (rad) | tracking: phidot change |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for i, f in enumerate(trim["density_factors"]):
+        if round(100 * f) % 5:
+            continue
+        cells = []
+        for law in ("held", "bulge_tracking"):
+            t = trim[law][i]
+            cells += (
+                ["none", "-", "-"]
+                if t is None
+                else [
+                    f"{t['lambda']:.3f}",
+                    f"{t['theta_t_deviation_rad']:+.3f}",
+                    f"{100 * t['phidot_relative_change']:+.2f}%",
+                ]
+            )
+        lines.append(f"| {f:.2f} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("reproduction"), help="output folder (created)")
     parser.add_argument("--orbits", type=float, default=3.0, help="length of the Fig. 10/11 runs, orbits (>= 3)")
+    parser.add_argument(
+        "--orbit-phases",
+        type=int,
+        default=8,
+        help="bulge apex phases of the whole-orbit sweep, evenly spaced (1-64; default 8)",
+    )
     args = parser.parse_args(argv)
     if not (math.isfinite(args.orbits) and args.orbits >= 3.0):
         parser.error(f"--orbits = {args.orbits} must be at least 3 (the residual is taken over the last orbit)")
+    if not 1 <= args.orbit_phases <= 64:
+        parser.error(f"--orbit-phases = {args.orbit_phases} is outside the allowed range [1, 64]")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     start = time.time()
-    steps = tqdm(total=8, desc="reproduce", unit="step")
+    steps = tqdm(total=9, desc="reproduce", unit="step")
 
     def done(message: str) -> None:
         steps.update(1)
@@ -494,6 +982,13 @@ def main(argv: list[str] | None = None) -> dict:
     _run_csv(out / "fig11_timeseries.csv", run11)
     done("Fig. 10 and 11 closed-loop runs")
 
+    orbit, orbit_figures = _orbit_section(design, args.orbit_phases, out)
+    held, tracking = orbit["summary"]["held"], orbit["summary"]["bulge_tracking"]
+    done(
+        f"whole-orbit sweep: {held['hold']} of {held['runs']} hold with the thrust held, "
+        f"{tracking['hold']} of {tracking['runs']} with it tracking the bulge"
+    )
+
     eq_exact = equilibrium_at(model.replace(tether_drag="exact"), NOMINAL_LAMBDA)
     ma_exact = modal_analysis(linearize(eq_exact).A)
     done("exact tether drag comparison")
@@ -508,6 +1003,7 @@ def main(argv: list[str] | None = None) -> dict:
         "fig09_300km_nonplate_roots.png",
         "fig10_lqr_response.png",
         "fig11_lqr_bulge.png",
+        *orbit_figures,
     ]
     _fig_equilibria(grid, out / figures[0])
     _fig4(t4, sol4.y.T, lin4, eq, out / figures[1])
@@ -546,6 +1042,7 @@ def main(argv: list[str] | None = None) -> dict:
             "git_commit": git_commit(),
             "versions": package_versions(),
             "orbits": args.orbits,
+            "orbit_phases": args.orbit_phases,
             "model": {
                 "tether_drag": model.options.tether_drag,
                 "bulge_amplitude_fig11": BULGE,
@@ -604,6 +1101,7 @@ def main(argv: list[str] | None = None) -> dict:
             "thrust_along_N": float(eq_exact.u[2]),
             "modes": {m: [ma_exact.representative(m).real, ma_exact.representative(m).imag] for m in MODES},
         },
+        "orbit": orbit,
         "figures": figures,
     }
     extra = {

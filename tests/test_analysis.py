@@ -152,6 +152,7 @@ def test_closed_loop_fig10_fig11(nominal, lqr, bulge, max_residual_km):
     x0[R] += 10e3
     run = simulate_nonlinear(lqr, x0, 3 * period, plant=nominal.model.replace(bulge_amplitude=bulge))
     metrics = altitude_metrics(run, period)
+    assert run.termination == "" and metrics["termination"] == ""  # ran to the end
     assert metrics["settling_time_s"] < 1000.0
     assert metrics["residual_altitude_oscillation_km"] < max_residual_km
     assert np.all(np.abs(run.lam) <= 1.0) and np.any(np.abs(run.lam) == 1.0)  # the actuator saturates

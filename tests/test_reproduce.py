@@ -1,6 +1,7 @@
 """The one-command reproduction: report keys, the equilibria table and the figures."""
 
 import json
+import math
 
 import pytest
 
@@ -20,12 +21,35 @@ ROW_KEYS = {
     "controllable",
 }
 RUN_KEYS = {"duration_s", "max_altitude_error_km", "final_altitude_error_km", "residual_altitude_oscillation_km"}
+ORBIT_PHASES = 4  # the test's whole-orbit sweep: 0, pi/2, pi, 3pi/2 (the command's default is 8)
+ORBIT_KEYS = {
+    "bulge_amplitude",
+    "orbits",
+    "orbital_period_s",
+    "recovery_s",
+    "apex_phases_rad",
+    "offsets_km",
+    "runs",
+    "summary",
+    "mechanism_case",
+    "trim",
+}
+ORBIT_ROW_KEYS = {
+    "apex_phase_rad",
+    "offset_km",
+    "termination",
+    "termination_time_s",
+    "max_error_after_recovery_km",
+    "residual_oscillation_km",
+    "holds_within_1km",
+    "wall_time_s",
+}
 
 
 @pytest.fixture(scope="module")
 def output(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduction")
-    reproduce_paper.main(["--out", str(out)])
+    reproduce_paper.main(["--out", str(out), "--orbit-phases", str(ORBIT_PHASES)])
     return out
 
 
@@ -60,6 +84,36 @@ def test_report_markdown_and_files(output):
         assert header.startswith("t_s,altitude_error_km")
 
 
+def test_report_orbit_section(output):
+    report = json.loads((output / "report.json").read_text())
+    orbit = report["orbit"]
+    assert ORBIT_KEYS <= set(orbit)
+    assert orbit["apex_phases_rad"] == pytest.approx([0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi])
+    assert set(orbit["runs"]) == set(orbit["summary"]) == {"held", "bulge_tracking"}
+    for law, rows in orbit["runs"].items():
+        assert len(rows) == 2 * ORBIT_PHASES, law
+        for row in rows:
+            assert ORBIT_ROW_KEYS <= set(row)
+            assert row["termination"] in {"", "slack_tether", "flipped_probe", "altitude_error", "non_finite"}
+            assert (row["residual_oscillation_km"] is None) == bool(row["termination"])
+    held, tracking = orbit["summary"]["held"], orbit["summary"]["bulge_tracking"]
+    assert held["hold"] < held["runs"] and 0.5 * math.pi in held["failing_phases_rad"]  # the paper's case
+    assert tracking["hold"] == tracking["runs"]
+    assert orbit["mechanism_case"]["held"]["termination"] == "slack_tether"
+    trim = orbit["trim"]
+    assert len(trim["held"]) == len(trim["bulge_tracking"]) == len(trim["density_factors"])
+    assert 1.07 < trim["held_fold"]["density_factor"] < 1.08 and trim["bulge_tracking_fold"] is None
+    assert all(m["min_residual"] > 1e-6 for m in trim["held_min_residual_beyond_fold"])
+    md = (output / "report.md").read_text()
+    assert "## Through the whole orbit" in md and "### Quasi-static trim" in md
+    assert {"fig12_orbit_phases.png", "fig13_orbit_mechanism.png"} <= set(report["figures"])
+
+
 def test_rejects_too_short_runs(tmp_path):
     with pytest.raises(SystemExit):
         reproduce_paper.main(["--out", str(tmp_path), "--orbits", "1"])
+
+
+def test_rejects_a_bad_number_of_orbit_phases(tmp_path):
+    with pytest.raises(SystemExit):
+        reproduce_paper.main(["--out", str(tmp_path), "--orbit-phases", "0"])

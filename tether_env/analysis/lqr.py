@@ -4,17 +4,21 @@ The design uses python-control on the normalised system with lambda as the only 
 ``Q = diag(1e8, 1e-1, 10, 1, 1, 1, 1)`` and ``R = 10`` (Eq. 16). The feedback is
 ``lambda = lambda_eq - K (x - x_eq)`` with ``K = K_n diag(S)^-1`` the gain for the unscaled SI state (the
 paper prints K for the unscaled system too). In the nonlinear runs lambda is saturated at +/-1 and the
-thrust held at its equilibrium value.
+thrust commanded at its equilibrium value; the plant's ``thrust_law`` decides what the orbiter applies
+(held, the paper's case, or its along-track part following the bulge).
 
 This design is stiff: its fastest closed-loop pole lies at a few hundred rad/s, so the nonlinear runs
-use continuous feedback inside an implicit integrator (LSODA by default). Sampled at a practical
-control period it is unstable; the environment's reference controller is designed for its own period
-(see ``agents.lqr``).
+use continuous feedback inside an implicit integrator (LSODA by default; a two-orbit run takes 0.05-0.3 s).
+They stop at a slack tether, a flipped probe, a 40 km altitude error or a non-finite state and say which
+(:attr:`ClosedLoopRun.termination`): past a slack tether the model (a rigid rod) has no meaning and the
+solver would grind for minutes. Sampled at a practical control period the design is unstable; the
+environment's reference controller is designed for its own period (see ``agents.lqr``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import control
@@ -24,7 +28,8 @@ from numpy.typing import NDArray
 from scipy.signal import place_poles
 
 from tether_env.analysis.linearize import LinearModel
-from tether_env.physics.model import simulate_ivp
+from tether_env.physics import core
+from tether_env.physics.model import pack_params, simulate_ivp
 from tether_env.physics.params import TetherModel, check_range
 from tether_env.physics.state import (
     LAMBDA,
@@ -194,6 +199,14 @@ def design_two_time_scale(
     )
 
 
+#: Why a closed-loop run stopped early, the environment's names (:data:`tether_env.envs.kernels.REASONS`).
+TERMINATION_REASONS = ("non_finite", "altitude_error", "slack_tether", "flipped_probe")
+#: The altitude-error bound of the nonlinear runs, m: the environment's ``max_altitude_error_km`` default.
+MAX_ALTITUDE_ERROR_M = 40e3
+#: The probe attitude beyond which it has flipped, rad (as in the environment).
+MAX_PROBE_ATTITUDE_RAD = 0.5 * np.pi
+
+
 @dataclass(frozen=True)
 class ClosedLoopRun:
     """A closed-loop time history.
@@ -204,22 +217,43 @@ class ClosedLoopRun:
     x: (n, 8) states, SI (the linear run fills phi by integrating phidot).
     lam: (n,) lambda applied (saturated in the nonlinear run).
     altitude_error_m: (n,) probe altitude minus the equilibrium's.
+    termination: "" when the run reached its end, else why it stopped (one of :data:`TERMINATION_REASONS`):
+        "slack_tether" (tension <= 0), "flipped_probe" (|theta_p| > pi/2), "altitude_error" (|dh| beyond
+        the bound) or "non_finite" (the state or its derivative left the finite numbers). The last sample
+        is then the state where it stopped, at ``t[-1]``.
     """
 
     t: NDArray[np.float64]
     x: NDArray[np.float64]
     lam: NDArray[np.float64]
     altitude_error_m: NDArray[np.float64]
+    termination: str = ""
+
+    @property
+    def terminated(self) -> bool:
+        """Whether the run stopped before its end."""
+        return self.termination != ""
 
 
-def _feedback(design: LQRDesign):
+def _feedback(design: LQRDesign) -> Callable[[float, NDArray[np.float64]], NDArray[np.float64]]:
+    """The paper's law ``u(t, x) = [clip(lambda_eq - K (x - x_eq), -1, 1), T_x_eq, T_y_eq]`` (the thrust as
+    commanded; the plant's thrust law decides what the orbiter applies)."""
     eq = design.linear_model.equilibrium
+    K = design.K
+    x_eq = eq.x[:N_LINEAR_STATE].copy()
+    lam_eq, t_x, t_y = float(eq.lam), float(eq.u[1]), float(eq.u[2])
 
     def law(t: float, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        lam = eq.lam - design.K @ (x[:N_LINEAR_STATE] - eq.x[:N_LINEAR_STATE])
-        return np.array([np.clip(lam, -1.0, 1.0), eq.u[1], eq.u[2]])
+        lam = lam_eq - float(K @ (x[:N_LINEAR_STATE] - x_eq))
+        return np.array([min(max(lam, -1.0), 1.0), t_x, t_y])
 
     return law
+
+
+def _terminal(fun: Callable[[float, NDArray[np.float64]], float]) -> Callable[[float, NDArray[np.float64]], float]:
+    fun.terminal = True  # type: ignore[attr-defined]
+    fun.direction = -1.0  # type: ignore[attr-defined]
+    return fun
 
 
 def simulate_nonlinear(
@@ -230,21 +264,97 @@ def simulate_nonlinear(
     n_points: int = 4001,
     method: str = "LSODA",
     rtol: float = 1e-8,
+    max_altitude_error_m: float = MAX_ALTITUDE_ERROR_M,
 ) -> ClosedLoopRun:
     """The nonlinear plant (default: the design's model) under continuous saturated LQR feedback.
 
-    ``x0`` is the full 8-state initial condition. The solver is implicit because the loop is stiff.
+    The solver is implicit because the loop is stiff (its fastest pole is near -390 rad/s). The run stops
+    (``solve_ivp`` terminal events, located to the solver's tolerance) when the tether goes slack (tension
+    <= 0, the return value of :func:`tether_env.physics.core.derivatives`), the probe flips (|theta_p| >
+    pi/2), the altitude error exceeds ``max_altitude_error_m``, or the state or its derivative stops being
+    finite; ``termination`` names the reason, and the stopping state is the last sample. A state that
+    already violates a bound at ``t = 0`` returns at once.
+
+    Parameters
+    ----------
+    design: the gain and its equilibrium (``x_eq``, ``lambda_eq``, the held thrust ``T_x, T_y``).
+    x0: (8,) the initial state, SI.
+    duration_s: length of the run, s.
+    plant: the model integrated (a bulge, another thrust law, ...); the design's own model if None.
+    n_points: samples on the uniform grid over ``[0, duration_s]`` (fewer if the run stops early).
+    method: the ``solve_ivp`` method.
+    rtol: its relative tolerance (the absolute one is scaled per state by :func:`simulate_ivp`).
+    max_altitude_error_m: the altitude-error bound, m (the environment's 40 km by default).
+
+    Raises
+    ------
+    ValueError: a bad ``duration_s``, ``n_points``, ``rtol`` or ``max_altitude_error_m``.
+    RuntimeError: the integrator failed with a finite state.
     """
+    check_range("duration_s", duration_s, 0.0, low_open=True)
+    check_range("n_points", n_points, 2)
+    check_range("rtol", rtol, 0.0, 1e-2, low_open=True)
+    check_range("max_altitude_error_m", max_altitude_error_m, 0.0, low_open=True)
     eq = design.linear_model.equilibrium
     plant = eq.model if plant is None else plant
+    p = pack_params(plant)
     law = _feedback(design)
-    t_eval = np.linspace(0.0, duration_s, n_points)
-    sol = simulate_ivp(plant, x0, law, duration_s, t_eval=t_eval, method=method, rtol=rtol)
-    if sol.status != 0:
-        raise RuntimeError(f"closed-loop integration failed: {sol.message}")
-    x = sol.y.T
-    lam = np.array([law(t, xi)[LAMBDA] for t, xi in zip(sol.t, x, strict=True)])
-    return ClosedLoopRun(t=sol.t, x=x, lam=lam, altitude_error_m=x[:, R] - eq.x[R])
+    r_eq = float(eq.x[R])
+    scratch = np.empty(N_STATE)
+    non_finite_seen = [False]  # per call: whether the solver ever met a non-finite state or derivative
+
+    def guarded_law(t: float, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        if not np.all(np.isfinite(x)):
+            non_finite_seen[0] = True
+        return law(t, x)
+
+    def tension(t: float, x: NDArray[np.float64]) -> float:
+        return float(core.derivatives(x, law(t, x), p, scratch))
+
+    def finite(t: float, x: NDArray[np.float64]) -> float:
+        ok = np.all(np.isfinite(x)) and np.isfinite(tension(t, x)) and np.all(np.isfinite(scratch))
+        if not ok:
+            non_finite_seen[0] = True
+        return 1.0 if ok else -1.0
+
+    events = {
+        "non_finite": _terminal(finite),
+        "altitude_error": _terminal(lambda t, x: max_altitude_error_m - abs(x[R] - r_eq)),
+        "slack_tether": _terminal(tension),
+        "flipped_probe": _terminal(lambda t, x: MAX_PROBE_ATTITUDE_RAD - abs(x[THETA_P])),
+    }
+    x0 = np.asarray(x0, dtype=np.float64)
+    t_eval = np.linspace(0.0, duration_s, int(n_points))
+    for name, event in events.items():  # already outside at the start: stop at once
+        if x0.shape == (N_STATE,) and event(0.0, x0) <= 0.0:
+            return _closed_loop_run(np.zeros(1), x0[None, :], law, r_eq, name)
+    sol = simulate_ivp(
+        plant, x0, guarded_law, duration_s, t_eval=t_eval, method=method, rtol=rtol, events=list(events.values())
+    )
+    t, x = sol.t, sol.y.T
+    termination = ""
+    if sol.status == 1:
+        hit = [i for i, te in enumerate(sol.t_events) if len(te)]
+        first = min(hit, key=lambda i: sol.t_events[i][0])
+        termination = list(events)[first]
+        t = np.append(t, sol.t_events[first][0])
+        x = np.vstack([x, sol.y_events[first][:1]])
+    elif sol.status != 0:
+        if not non_finite_seen[0]:
+            raise RuntimeError(f"closed-loop integration failed: {sol.message}")
+        termination = "non_finite"
+    return _closed_loop_run(t, x, law, r_eq, termination)
+
+
+def _closed_loop_run(
+    t: NDArray[np.float64],
+    x: NDArray[np.float64],
+    law: Callable[[float, NDArray[np.float64]], NDArray[np.float64]],
+    r_eq: float,
+    termination: str,
+) -> ClosedLoopRun:
+    lam = np.array([law(ti, xi)[LAMBDA] if np.all(np.isfinite(xi)) else np.nan for ti, xi in zip(t, x, strict=True)])
+    return ClosedLoopRun(t=t, x=x, lam=lam, altitude_error_m=x[:, R] - r_eq, termination=termination)
 
 
 def simulate_linear(
@@ -276,10 +386,17 @@ def simulate_linear(
     return ClosedLoopRun(t=t, x=x, lam=lam, altitude_error_m=dx[:, R])
 
 
-def altitude_metrics(run: ClosedLoopRun, orbit_period_s: float) -> dict[str, float]:
-    """``duration_s``, ``max_altitude_error_km``, ``final_altitude_error_km``,
-    ``residual_altitude_oscillation_km`` (half the peak-to-peak error over the last orbit) and
-    ``settling_time_s`` (the last time the error is outside +/-1 km; NaN if it never comes inside)."""
+def altitude_metrics(run: ClosedLoopRun, orbit_period_s: float) -> dict[str, float | str]:
+    """Summary numbers of a closed-loop run.
+
+    Returns ``duration_s`` (the last sample's time, s), ``max_altitude_error_km``,
+    ``final_altitude_error_km``, ``residual_altitude_oscillation_km`` (half the peak-to-peak error over the
+    last ``orbit_period_s``, as the paper reports Fig. 11; NaN when the run stopped early),
+    ``settling_time_s`` (the last time the error is outside +/-1 km; NaN if it never comes inside),
+    ``termination`` (the run's reason, "" when it ran to the end) and ``termination_time_s`` (NaN when it
+    ran to the end).
+    """
+    check_range("orbit_period_s", orbit_period_s, 0.0, low_open=True)
     err_km = run.altitude_error_m / 1e3
     last = run.t >= run.t[-1] - orbit_period_s
     outside = np.flatnonzero(np.abs(err_km) > 1.0)
@@ -294,5 +411,7 @@ def altitude_metrics(run: ClosedLoopRun, orbit_period_s: float) -> dict[str, flo
         "duration_s": float(run.t[-1]),
         "max_altitude_error_km": float(np.max(np.abs(err_km))),
         "final_altitude_error_km": float(err_km[-1]),
-        "residual_altitude_oscillation_km": float(0.5 * np.ptp(err_km[last])),
+        "residual_altitude_oscillation_km": float(0.5 * np.ptp(err_km[last])) if not run.terminated else math.nan,
+        "termination": run.termination,
+        "termination_time_s": float(run.t[-1]) if run.terminated else math.nan,
     }
