@@ -16,13 +16,29 @@ Metrics, per episode and then aggregated per agent and suite:
 |                          | settled episodes; ``settled_fraction`` says how many settled)          |
 | lambda_squared_integral  | integral of (lambda - lambda_eq)^2 dt, s: control effort about trim     |
 | saturation_fraction      | fraction of steps with |lambda| = 1                                    |
+| residual_altitude_       | half the peak-to-peak altitude error after the recovery window         |
+| oscillation_km           | (``RECOVERY_S``), as the paper reports Fig. 11; NaN if terminated (mean |
+|                          | and max over the episodes that survived)                               |
+
+The suites:
+
+| suite   | episodes | what                                                                          |
+|---------|----------|-------------------------------------------------------------------------------|
+| paper   | 2        | the paper's Fig. 10 and Fig. 11 scenarios (thrust held), each over a whole orbit |
+| nominal | 100      | the default distribution (random bulge apex)                                  |
+| stress  | 100      | offsets to +/-20 km, bulge 0-40%, density +/-30%, plant r_cp and I_p +/-15%   |
+| orbit   | 100 + 1  | the default distribution with the bulge apex stratified over [0, 2 pi) (one   |
+|         |          | phase drawn in each of 100 equal bins), plus paper-fig11; per-phase-bin       |
+|         |          | results and the worst bin                                                     |
+
+Every episode lasts the environment's default: ``RECOVERY_S`` plus one orbital period, the bulge's period.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import gymnasium as gym
@@ -30,12 +46,13 @@ import numpy as np
 from scipy import stats
 
 import tether_env  # noqa: F401  (registers AtmoTether-v0)
+from tether_env.envs.atmotether import RECOVERY_S
 from tether_env.physics.params import TetherModel
 
-SUITES = ("paper", "nominal", "stress")
+SUITES = ("paper", "nominal", "stress", "orbit")
 SETTLED_KM = 1.0
-NOMINAL_EPISODES = 100
-STRESS_EPISODES = 100
+N_EPISODES = {"nominal": 100, "stress": 100, "orbit": 100}
+PHASE_BINS = 8  # the orbit suite's results by bulge apex phase
 
 
 @dataclass(frozen=True)
@@ -49,11 +66,29 @@ class EpisodeSpec:
     options: dict[str, Any] = field(default_factory=dict)
     record: bool = False  # keep the time series (the paper scenarios are plotted)
 
+    @property
+    def scenario(self) -> str:
+        """The named scenario this episode runs, or ""."""
+        return str(self.env_kwargs.get("scenario", ""))
 
-def suite_episodes(suite: str, seed: int, n_episodes: int | None = None) -> list[EpisodeSpec]:
-    """The episodes of ``suite`` for master ``seed``; ``n_episodes`` overrides the default count."""
+
+def suite_episodes(
+    suite: str, seed: int, n_episodes: int | None = None, tether_length_km: float | None = None
+) -> list[EpisodeSpec]:
+    """The episodes of ``suite`` for master ``seed``; ``n_episodes`` overrides the default count and
+    ``tether_length_km`` the environment's tether length (not the paper scenarios', which are the paper's)."""
     if suite not in SUITES:
         raise ValueError(f"suite = {suite!r} is not one of {SUITES}")
+    specs = _suite_episodes(suite, seed, n_episodes)
+    if tether_length_km is None:
+        return specs
+    return [
+        spec if spec.scenario else replace(spec, env_kwargs={**spec.env_kwargs, "tether_length_km": tether_length_km})
+        for spec in specs
+    ]
+
+
+def _suite_episodes(suite: str, seed: int, n_episodes: int | None) -> list[EpisodeSpec]:
     if n_episodes is not None and n_episodes < 1:
         raise ValueError(f"n_episodes = {n_episodes!r} is outside the allowed range [1, inf)")
     if suite == "paper":
@@ -62,11 +97,19 @@ def suite_episodes(suite: str, seed: int, n_episodes: int | None = None) -> list
             for i, name in enumerate(("paper-fig10", "paper-fig11"))
         ]
     root = np.random.SeedSequence([seed, SUITES.index(suite)])
-    n = n_episodes or (NOMINAL_EPISODES if suite == "nominal" else STRESS_EPISODES)
+    n = n_episodes or N_EPISODES[suite]
     seeds = [int(s.generate_state(1)[0]) for s in root.spawn(n)]
     if suite == "nominal":
         return [EpisodeSpec("nominal", i, {}, s) for i, s in enumerate(seeds)]
     rng = np.random.default_rng(root.spawn(1)[0].generate_state(4))
+    if suite == "orbit":
+        # Stratified: one apex phase uniform in each of n equal bins, so that every phase is covered.
+        phases = 2.0 * math.pi * (np.arange(n) + rng.uniform(size=n)) / n
+        specs = [
+            EpisodeSpec("orbit", i, {}, s, {"bulge_apex_longitude_rad": float(phi)})
+            for i, (s, phi) in enumerate(zip(seeds, phases, strict=True))
+        ]
+        return [*specs, EpisodeSpec("orbit", n, {"scenario": "paper-fig11"}, seed, record=True)]
     nominal = TetherModel().system
     specs = []
     for i, s in enumerate(seeds):
@@ -111,6 +154,8 @@ def run_episode(env: gym.Env, agent: Predictor, spec: EpisodeSpec) -> dict[str, 
             break
     err = np.asarray(errors)
     lam = np.asarray(lams)
+    after_recovery = err[np.asarray(times) >= RECOVERY_S]
+    residual = 0.5 * float(np.ptp(after_recovery)) if after_recovery.size and not terminated else math.nan
     outside = np.flatnonzero(np.abs(err) > SETTLED_KM)
     settled = not terminated and abs(err[-1]) <= SETTLED_KM
     settling = (times[outside[-1] + 1] if outside.size else 0.0) if settled else math.nan
@@ -129,6 +174,9 @@ def run_episode(env: gym.Env, agent: Predictor, spec: EpisodeSpec) -> dict[str, 
         "lambda_squared_integral": float(np.sum((lam - lam_eq) ** 2) * dt),
         "saturation_fraction": float(np.mean(np.abs(lam) >= 1.0 - 1e-9)),
         "initial_altitude_error_km": float(err[0]),
+        "residual_altitude_oscillation_km": residual,
+        "scenario": spec.scenario,
+        "bulge_apex_longitude_rad": float(spec.options.get("bulge_apex_longitude_rad", math.nan)),
     }
     if spec.record:
         result["series"] = {
@@ -150,11 +198,66 @@ def mean_ci95(values: Sequence[float]) -> tuple[float, float, float]:
     return mean, mean - half, mean + half
 
 
+def _finite_mean_max(values: Sequence[float]) -> tuple[float, float]:
+    finite = [v for v in values if math.isfinite(v)]
+    return (float(np.mean(finite)), float(np.max(finite))) if finite else (math.nan, math.nan)
+
+
+def phase_bins(episodes: Sequence[dict[str, Any]], n_bins: int = PHASE_BINS) -> list[dict[str, Any]]:
+    """Success rate, mean return and mean residual of the episodes in each of ``n_bins`` equal bins of the
+    bulge apex phase (episodes without a set phase are left out)."""
+    width = 2.0 * math.pi / n_bins
+    bins = []
+    for k in range(n_bins):
+        mine = [e for e in episodes if k * width <= e["bulge_apex_longitude_rad"] < (k + 1) * width]
+        residual, _ = _finite_mean_max([e["residual_altitude_oscillation_km"] for e in mine])
+        bins.append(
+            {
+                "phase_rad": [k * width, (k + 1) * width],
+                "n_episodes": len(mine),
+                "success_rate": float(np.mean([e["success"] for e in mine])) if mine else math.nan,
+                "mean_return": float(np.mean([e["return"] for e in mine])) if mine else math.nan,
+                "residual_altitude_oscillation_km": residual,
+            }
+        )
+    return bins
+
+
+def _split_scenarios(episodes: Sequence[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """The orbit suite's distribution episodes, and its named-scenario episodes reported apart."""
+    def is_named(e: dict[str, Any]) -> bool:
+        return e.get("suite") == "orbit" and bool(e.get("scenario"))
+
+    return [e for e in episodes if not is_named(e)], [e for e in episodes if is_named(e)]
+
+
 def aggregate(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """The suite metrics of one agent's episodes (see the module docstring)."""
+    """The suite metrics of one agent's episodes (see the module docstring). In the orbit suite the named
+    scenario's episode is reported on its own (``paper-fig11``) and the phase bins are added."""
+    episodes, scenario = _split_scenarios(episodes)
     returns = [e["return"] for e in episodes]
     mean, lo, hi = mean_ci95(returns)
     settling = [e["settling_time_s"] for e in episodes if math.isfinite(e["settling_time_s"])]
+    residual_mean, residual_max = _finite_mean_max(
+        [e.get("residual_altitude_oscillation_km", math.nan) for e in episodes]
+    )
+    extra: dict[str, Any] = {}
+    if any(math.isfinite(e.get("bulge_apex_longitude_rad", math.nan)) for e in episodes):
+        bins = phase_bins(episodes)
+        extra["phase_bins"] = bins
+        extra["worst_phase_bin"] = min(bins, key=lambda b: (b["success_rate"], b["mean_return"]))
+    for e in scenario:
+        extra[e["scenario"]] = {
+            k: e[k]
+            for k in (
+                "return",
+                "success",
+                "termination",
+                "settling_time_s",
+                "max_altitude_error_km",
+                "residual_altitude_oscillation_km",
+            )
+        }
     return {
         "n_episodes": len(episodes),
         "success_rate": float(np.mean([e["success"] for e in episodes])),
@@ -166,16 +269,19 @@ def aggregate(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "settled_fraction": len(settling) / len(episodes),
         "lambda_squared_integral": float(np.mean([e["lambda_squared_integral"] for e in episodes])),
         "saturation_fraction": float(np.mean([e["saturation_fraction"] for e in episodes])),
+        "residual_altitude_oscillation_km": residual_mean,
+        "max_residual_altitude_oscillation_km": residual_max,
         "terminations": {
             reason: sum(e["termination"] == reason for e in episodes)
             for reason in sorted({e["termination"] for e in episodes if e["termination"]})
         },
+        **extra,
     }
 
 
 def paired_difference(episodes: Sequence[dict[str, Any]], reference: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Mean paired return difference (agent - reference) with its 95% t-interval, episode by episode."""
-    ref = {e["episode"]: e["return"] for e in reference}
-    diffs = [e["return"] - ref[e["episode"]] for e in episodes]
+    ref = {e["episode"]: e["return"] for e in _split_scenarios(reference)[0]}
+    diffs = [e["return"] - ref[e["episode"]] for e in _split_scenarios(episodes)[0]]
     mean, lo, hi = mean_ci95(diffs)
     return {"mean": mean, "ci95": [lo, hi]}

@@ -47,6 +47,8 @@ METRICS = (
     "settling_time_s",
     "lambda_squared_integral",
     "saturation_fraction",
+    "residual_altitude_oscillation_km",
+    "max_residual_altitude_oscillation_km",
 )
 EPISODE_COLUMNS = (
     "suite",
@@ -64,6 +66,9 @@ EPISODE_COLUMNS = (
     "lambda_squared_integral",
     "saturation_fraction",
     "initial_altitude_error_km",
+    "residual_altitude_oscillation_km",
+    "scenario",
+    "bulge_apex_longitude_rad",
 )
 
 
@@ -178,11 +183,49 @@ def _markdown(results: dict[str, dict[str, dict[str, Any]]], episodes: list[dict
             lines.append(f"| return - LQR's, paired | {' | '.join(cells)} |")
         terms = [", ".join(f"{k}: {v}" for k, v in m["terminations"].items()) or "none" for m in per_agent.values()]
         lines += [f"| terminations | {' | '.join(terms)} |", ""]
+        if suite == "orbit":
+            lines += _orbit_markdown(per_agent)
     lines.append(
         "Mean return with its 95% t-interval in brackets; settling time is the median over the episodes "
         "that settled within +/-1 km (see `settled_fraction` in results.json)."
     )
     return "\n".join(lines) + "\n"
+
+
+def _orbit_markdown(per_agent: dict[str, dict[str, Any]]) -> list[str]:
+    """The orbit suite's results by bulge apex phase, the worst bin, and paper-fig11 over a whole orbit."""
+    agents = list(per_agent)
+    lines = [
+        "By bulge apex phase (success rate / mean residual oscillation, km):",
+        "",
+        "| apex phase (rad) | " + " | ".join(agents) + " |",
+        "|---|" + "---|" * len(agents),
+    ]
+    for k, b in enumerate(next(iter(per_agent.values()))["phase_bins"]):
+        bins = [m["phase_bins"][k] for m in per_agent.values()]
+        cells = [f"{_fmt(c['success_rate'])} / {_fmt(c['residual_altitude_oscillation_km'])}" for c in bins]
+        lines.append(f"| {b['phase_rad'][0]:.2f}-{b['phase_rad'][1]:.2f} | {' | '.join(cells)} |")
+    worst = [
+        f"{m['worst_phase_bin']['phase_rad'][0]:.2f}-{m['worst_phase_bin']['phase_rad'][1]:.2f} rad "
+        f"(success {_fmt(m['worst_phase_bin']['success_rate'])})"
+        for m in per_agent.values()
+    ]
+    lines += [f"| worst bin | {' | '.join(worst)} |", ""]
+    fig11 = [m.get("paper-fig11") for m in per_agent.values()]
+    if all(f is not None for f in fig11):
+        lines += [
+            "paper-fig11 over a whole orbit (thrust held, as in the paper):",
+            "",
+            "| agent | return | success | max error (km) | residual oscillation (km) | termination |",
+            "|---|---|---|---|---|---|",
+        ]
+        for agent, f in zip(agents, fig11, strict=True):
+            lines.append(
+                f"| {agent} | {_fmt(f['return'])} | {f['success']} | {_fmt(f['max_altitude_error_km'])} | "
+                f"{_fmt(f['residual_altitude_oscillation_km'])} | {f['termination'] or 'none'} |"
+            )
+        lines.append("")
+    return lines
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -195,6 +238,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--seed", type=int, default=0, help="master seed of the suites' episodes")
     parser.add_argument("--episodes", type=int, default=None, help="episodes per random suite (default 100)")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument(
+        "--tether-length-km", type=float, default=None, help="tether length of the random suites (default 300)"
+    )
     args = parser.parse_args(argv)
     agents = [a.strip() for a in args.agents.split(",") if a.strip()]
     if not agents:
@@ -210,15 +256,22 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.episodes is not None and args.episodes < 1:
         parser.error(f"--episodes {args.episodes} must be at least 1")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
-    probe_env = gym.make(ENV_ID)
-    for name in agents:  # fail fast, before any worker starts, on an agent that cannot be built
-        make_agent(name, probe_env)
+    try:  # fail fast, before any worker starts, on a bad environment keyword or an agent that cannot be built
+        probe_env = gym.make(
+            ENV_ID, **({} if args.tether_length_km is None else {"tether_length_km": args.tether_length_km})
+        )
+        for name in agents:
+            make_agent(name, probe_env)
+    except ValueError as err:
+        parser.error(str(err))
     probe_env.close()
 
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     suites = list(SUITES) if args.suite == "all" else [args.suite]
-    specs = [spec for suite in suites for spec in suite_episodes(suite, args.seed, args.episodes)]
+    specs = [
+        spec for suite in suites for spec in suite_episodes(suite, args.seed, args.episodes, args.tether_length_km)
+    ]
     tasks = _tasks(agents, specs, args.workers)
     command = "python -m scripts.evaluate " + " ".join(argv if argv is not None else sys.argv[1:])
     log.info("%d episodes x %d agents on %d workers", len(specs), len(agents), args.workers)

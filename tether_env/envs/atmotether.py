@@ -5,9 +5,12 @@
 A probe hangs 300 km below an orbiter on a rigid tether (Biswell & Puig-Suari 1999). Moving the tether's
 attachment point along the probe (``lambda``) pitches its lifting plate and so moves it up or down. The
 equilibrium at ``lambda = 0.5`` is unstable (a slow radial mode and a fast, lightly damped plate mode), and
-a 25% diurnal density bulge pushes the probe around once per orbit. The agent commands ``lambda``; the
-orbiter's thrust is held at its equilibrium value, as in the paper's controlled case. The physics is
-:mod:`tether_env.physics` (the environment composes it, it does not compute any).
+a 25% diurnal density bulge pushes the probe around once per orbit. The agent commands ``lambda``. The
+orbiter's thrust is part of the plant: by default its along-track part follows the bulge's density cycle
+(``thrust_law="bulge_tracking"``); the paper's controlled case holds it at its equilibrium value
+(``thrust_law="held"``, the paper scenarios' default). An episode is a recovery from the initial offset
+followed by one whole orbit, the bulge's period. The physics is :mod:`tether_env.physics` (the environment
+composes it, it does not compute any).
 
 ## Action space
 
@@ -58,16 +61,21 @@ Terminated (``info["termination"]`` names the reason): ``"altitude_error"`` when
 ``max_altitude_error_km`` (40 km: the probe has left the band where the equilibrium's aerodynamics hold),
 ``"slack_tether"`` when the tension at the probe is zero or negative, ``"flipped_probe"`` when
 |theta_p| > 90 deg, ``"non_finite"`` if the state is no longer finite. Truncated at
-``episode_duration_s``.
+``episode_duration_s``: by default 1500 s of recovery plus one orbital period ``2 pi / phidot_eq``
+(6609 s at 300 km), 8109 s or 16,218 steps in all.
 
-## Timing: why 0.5 s and 5 substeps, and why 1500 s
+## Timing: why 0.5 s and 5 substeps, and why a whole orbit
 
 The plate mode has a 2.8 s period (2.2 rad/s): a 0.5 s control period gives 5.6 samples per period, enough
 for a sampled loop to damp it (the reference LQR places the plate poles at 2 rad/s), while keeping episodes
 short. RK4 substeps of 0.1 s (5 per period, omega h = 0.22 for the plate) keep the integration error far
 below the physics: over a whole LQR episode the altitude stays within 8 m of a run with 20 substeps, and in
 vacuum the energy drifts by 1e-10 per orbit. The reference LQR settles a +10 km offset to within 1 km in
-about 500 s, so a 1500 s episode (3000 steps) holds the settled probe for twice as long as the recovery takes.
+about 500 s; the episode gives three times that (``RECOVERY_S``), then a whole orbit, because the bulge acts
+once per orbit and the ways to lose the probe show up only there: over 1500 s episodes the reference LQR
+succeeded in 99% of the nominal episodes, over whole orbits with the thrust held in 50-75% (the tether
+swings back and slackens 1,800-6,300 s in, see ``docs/orbit.md``). Learning agents can train on shorter
+windows (``episode_duration_s``) and are evaluated on the whole orbit.
 
 ## Arguments
 
@@ -87,7 +95,9 @@ error naming them):
 | pitch_rate_perturbation_rad_s   | 0.01    | initial thetadot_p perturbation, [0, 0.5]                     |
 | control_period_s                | 0.5     | time per step, (0, 5]                                         |
 | substeps                        | 5       | RK4 substeps per step, [1, 1000]                              |
-| episode_duration_s              | 1500    | time limit, > control period                                  |
+| episode_duration_s              | None    | time limit, > control period; None: 1500 s + one orbit        |
+| thrust_law                      | None    | "bulge_tracking" (default) or "held" (the paper scenarios'    |
+|                                 |         | default): see ``tether_env.physics.params.ModelOptions``      |
 | max_altitude_error_km           | 40      | termination bound, (0, 60]                                    |
 | action_rate_limit_per_s         | None    | lambda slew limit, > 0                                        |
 | plant_overrides                 | None    | model fields that differ in the simulated plant only, e.g.    |
@@ -125,7 +135,7 @@ from tether_env.analysis.equilibrium import Equilibrium, EquilibriumError, equil
 from tether_env.envs import kernels
 from tether_env.physics import core
 from tether_env.physics.model import pack_params, packed_point_positions, with_bulge
-from tether_env.physics.params import TetherModel, check_range
+from tether_env.physics.params import THRUST_LAWS, TetherModel, check_range
 from tether_env.physics.state import LAMBDA, N_LINEAR_STATE, N_STATE, THETA_P, THETA_P_DOT, THETA_T, R
 
 SCENARIOS = {
@@ -155,10 +165,11 @@ class AtmoTetherConfig:
     pitch_rate_perturbation_rad_s: float | None = None
     control_period_s: float = 0.5
     substeps: int = 5
-    episode_duration_s: float = 1500.0
+    episode_duration_s: float | None = None
     max_altitude_error_km: float = 40.0
     action_rate_limit_per_s: float | None = None
     plant_overrides: dict[str, float] | None = None
+    thrust_law: str | None = None
 
     def __post_init__(self) -> None:
         if self.scenario is not None:
@@ -190,7 +201,10 @@ class AtmoTetherConfig:
         if not isinstance(self.substeps, (int, np.integer)) or isinstance(self.substeps, bool):
             raise ValueError(f"substeps = {self.substeps!r} must be an integer in [1, 1000]")
         check_range("substeps", self.substeps, 1, 1000)
-        check_range("episode_duration_s", self.episode_duration_s, self.control_period_s, 1e6, low_open=True)
+        if self.episode_duration_s is not None:
+            check_range("episode_duration_s", self.episode_duration_s, self.control_period_s, 1e6, low_open=True)
+        if self.thrust_law is not None and self.thrust_law not in THRUST_LAWS:
+            raise ValueError(f"thrust_law = {self.thrust_law!r} is not one of {THRUST_LAWS} or None")
         check_range("max_altitude_error_km", self.max_altitude_error_km, 0.0, 60.0, low_open=True)
         if self.action_rate_limit_per_s is not None:
             check_range("action_rate_limit_per_s", self.action_rate_limit_per_s, 0.0, low_open=True)
@@ -205,12 +219,15 @@ class AtmoTetherConfig:
             raise TypeError(f"AtmoTether-v0 got unknown keyword(s) {unknown}; known: {sorted(known)}")
         return cls(**kwargs)
 
-    def resolved(self, name: str) -> float:
-        """An initial-state or bulge setting: the scenario's, the user's, or the default."""
-        if self.scenario is not None:
-            return {**_SCENARIO_DEFAULTS, **SCENARIOS[self.scenario]}[name]
+    def resolved(self, name: str) -> Any:
+        """An initial-state, bulge or thrust setting: the user's, else the scenario's, else the default (a
+        scenario's initial state and bulge cannot be set by the user, see ``__post_init__``)."""
         value = getattr(self, name)
-        return _DEFAULTS[name] if value is None else value
+        if value is not None:
+            return value
+        if self.scenario is not None:
+            return {**_SCENARIO_DEFAULTS, **SCENARIOS[self.scenario]}.get(name, _DEFAULTS[name])
+        return _DEFAULTS[name]
 
 
 _DEFAULTS = {
@@ -218,8 +235,18 @@ _DEFAULTS = {
     "altitude_offset_km": 10.0,
     "attitude_perturbation_rad": 0.01,
     "pitch_rate_perturbation_rad_s": 0.01,
+    "thrust_law": "bulge_tracking",
 }
-_SCENARIO_DEFAULTS = {"attitude_perturbation_rad": 0.0, "pitch_rate_perturbation_rad_s": 0.0}
+_SCENARIO_DEFAULTS = {"attitude_perturbation_rad": 0.0, "pitch_rate_perturbation_rad_s": 0.0, "thrust_law": "held"}
+
+#: Time an episode allows for the recovery from its initial offset before the whole orbit it then holds:
+#: three times the 500 s the reference LQR needs to settle a +10 km offset.
+RECOVERY_S = 1500.0
+
+
+def orbit_period_s(equilibrium: Equilibrium) -> float:
+    """The equilibrium's orbital period ``2 pi / phidot``, s (the bulge's period as the probe sees it)."""
+    return 2.0 * math.pi / equilibrium.orbital_rate
 
 
 def _check_overrides(overrides: Any) -> None:
@@ -236,12 +263,16 @@ class AtmoTetherTask:
 
     def __init__(self, config: AtmoTetherConfig) -> None:
         self.config = config
-        self.model = TetherModel().replace(l_t=config.tether_length_km * 1e3)
+        self.thrust_law = config.resolved("thrust_law")
+        self.model = TetherModel().replace(l_t=config.tether_length_km * 1e3, thrust_law=self.thrust_law)
         self.equilibrium: Equilibrium = equilibrium_at(self.model, config.lambda_eq)
         self.control_period_s = float(config.control_period_s)
         self.substeps = int(config.substeps)
         self.substep_s = self.control_period_s / self.substeps
-        self.max_steps = math.ceil(config.episode_duration_s / config.control_period_s - 1e-9)
+        self.orbit_period_s = orbit_period_s(self.equilibrium)
+        duration = config.episode_duration_s
+        self.episode_duration_s = RECOVERY_S + self.orbit_period_s if duration is None else float(duration)
+        self.max_steps = math.ceil(self.episode_duration_s / config.control_period_s - 1e-9)
         self.max_error_m = 1e3 * config.max_altitude_error_km
         self.x_eq = self.equilibrium.x.copy()
         self.lam_eq = float(self.equilibrium.lam)

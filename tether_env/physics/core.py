@@ -20,7 +20,7 @@ Forces (paper Sec. II, with the readings of MODELING.md):
   velocity of P relative to the co-rotating atmosphere (so no aerodynamic pitch damping);
 * tether drag, the approximation of Eq. 2-4 or the exact normal-drag integral by quadrature, applied as a
   force at A plus a moment about A;
-* thrust ``(T_x, T_y)`` at the orbiter.
+* thrust ``(T_x, T_y)`` at the orbiter, held or with its along-track part following the bulge (:func:`thrust`).
 
 The attachment point enters as a configuration parameter: moving it changes the geometry instantly and its
 sliding speed ``lambda_dot * r_cp`` (centimetres per second) is neglected, as in the paper's linear model.
@@ -74,9 +74,10 @@ from tether_env.physics.state import (
     P_EXACT_TETHER_DRAG,
     P_BULGE_EPS,
     P_BULGE_PHI,
+    P_THRUST_TRACKS_BULGE,
     P_N_QUAD,
-) = range(21)
-P_QUAD = 21  # then N_QUAD quadrature nodes (m from A) and N_QUAD weights (m)
+) = range(22)
+P_QUAD = 22  # then N_QUAD quadrature nodes (m from A) and N_QUAD weights (m)
 
 # Material points, rows of the kinematics arrays.
 PT_P, PT_C, PT_A, PT_G1, PT_G2, PT_O = range(6)
@@ -96,10 +97,28 @@ def _sabs(x):
 
 
 @njit(cache=True)
+def bulge_factor(phi, p):
+    """The diurnal bulge's density factor ``1 + eps cos(phi - phi_b)`` at inertial longitude ``phi`` (rad)."""
+    return 1.0 + p[P_BULGE_EPS] * np.cos(phi - p[P_BULGE_PHI])
+
+
+@njit(cache=True)
+def thrust(x, u, p):
+    """The orbiter's thrust ``(T_x, T_y)``, N, LVLH, for the commanded ``u`` (the thrust law of ``p``).
+
+    Held (the paper's case): ``u``'s components as they are. Bulge-tracking: the along-track component
+    scaled by the bulge factor at the probe's longitude, so that it follows the diurnal change of the drag
+    that it balances at the equilibrium (the orbit-averaged thrust is unchanged; without a bulge the two
+    laws are the same).
+    """
+    t_y = u[THRUST_Y] * bulge_factor(x[PHI], p) if p[P_THRUST_TRACKS_BULGE] != 0.0 else u[THRUST_Y] + 0.0 * x[R]
+    return u[THRUST_X] + 0.0 * x[R], t_y
+
+
+@njit(cache=True)
 def density(r, phi, p):
     """Atmospheric density at radius ``r`` (m) and inertial longitude ``phi`` (rad), kg/m^3."""
-    bulge = 1.0 + p[P_BULGE_EPS] * np.cos(phi - p[P_BULGE_PHI])
-    return p[P_RHO0] * np.exp(-(r - p[P_R_REF]) / p[P_H]) * bulge
+    return p[P_RHO0] * np.exp(-(r - p[P_R_REF]) / p[P_H]) * bulge_factor(phi, p)
 
 
 @njit(cache=True)
@@ -257,7 +276,7 @@ def _tether_drag(x, ct, st, ax, ay, vax, vay, p, bulge):
 @njit(cache=True)
 def tether_drag(x, pos, vel, p):
     """:func:`_tether_drag` from the point arrays of :func:`kinematics` (for tests and diagnostics)."""
-    bulge = 1.0 + p[P_BULGE_EPS] * np.cos(x[PHI] - p[P_BULGE_PHI])
+    bulge = bulge_factor(x[PHI], p)
     ct = np.cos(x[THETA_T])
     st = np.sin(x[THETA_T])
     return _tether_drag(x, ct, st, pos[PT_A, 0], pos[PT_A, 1], vel[PT_A, 0], vel[PT_A, 1], p, bulge)
@@ -362,8 +381,7 @@ def _kane(x, u, p):
     fpx, fpy = _gravity(mu, m_p, Rp, 0.0 * Rp)
     fcx = 0.0 * Rp
     fcy = 0.0 * Rp
-    ftx = u[THRUST_X] + 0.0 * Rp
-    fty = u[THRUST_Y] + 0.0 * Rp
+    ftx, fty = thrust(x, u, p)
     fxix = l_t * ftx
     fxiy = l_t * fty
     gx, gy = _gravity(mu, m_g, ax + xi1 * ct, ay + xi1 * st)
@@ -383,7 +401,7 @@ def _kane(x, u, p):
     fxiy += l_t * gy
     m_drag = 0.0 * Rp
     if p[P_RHO0] > 0.0:
-        bulge = 1.0 + p[P_BULGE_EPS] * np.cos(x[PHI] - p[P_BULGE_PHI])
+        bulge = bulge_factor(x[PHI], p)
         rho = p[P_RHO0] * np.exp(-(Rp - p[P_R_REF]) / p[P_H]) * bulge
         vx, vy = probe_air_velocity(x, p)
         ks = 0.5 * p[P_C_DS] * p[P_A_S] * rho * np.sqrt(vx * vx + vy * vy)

@@ -69,6 +69,7 @@ def pack_params(model: TetherModel) -> NDArray[np.float64]:
     head[core.P_EXACT_TETHER_DRAG] = 1.0 if o.tether_drag == "exact" else 0.0
     head[core.P_BULGE_EPS] = o.bulge_amplitude
     head[core.P_BULGE_PHI] = o.bulge_apex_longitude_rad
+    head[core.P_THRUST_TRACKS_BULGE] = 1.0 if o.thrust_law == "bulge_tracking" else 0.0
     head[core.P_N_QUAD] = nodes.size
     return np.concatenate([head, nodes, weights])
 

@@ -16,6 +16,8 @@ from typing import Literal
 
 TetherDragModel = Literal["paper", "exact"]
 _TETHER_DRAG_MODELS = ("paper", "exact")
+ThrustLaw = Literal["held", "bulge_tracking"]
+THRUST_LAWS = ("held", "bulge_tracking")
 
 
 def check_range(
@@ -137,6 +139,15 @@ class ModelOptions:
     | bulge_amplitude           | diurnal bulge eps in rho * (1 + eps cos(phi - phi_b))          | [0, 1)         |
     | bulge_apex_longitude_rad  | phi_b, inertial longitude of the bulge apex                    | finite         |
     | density_scale             | multiplies rho0 (model mismatch studies)                       | (0, 100]       |
+    | thrust_law                | "held": the input thrust as it is (the paper's case);          | held,          |
+    |                           | "bulge_tracking": its along-track part times the bulge factor  | bulge_tracking |
+    |                           | 1 + eps cos(phi - phi_b) at the probe's longitude              |                |
+
+    Why ``bulge_tracking``: at the equilibrium the along-track thrust balances the drag, which the bulge
+    changes by +/- eps over each orbit. With the thrust held, lambda alone must absorb that imbalance, and
+    over whole orbits it does not always manage (see ``docs/orbit.md``); the orbiter that follows the
+    bulge's known density cycle keeps the paper's force balance at every longitude. Without a bulge the two
+    laws are the same.
     """
 
     atmosphere: bool = True
@@ -144,8 +155,11 @@ class ModelOptions:
     bulge_amplitude: float = 0.0
     bulge_apex_longitude_rad: float = 0.0
     density_scale: float = 1.0
+    thrust_law: ThrustLaw = "held"
 
     def __post_init__(self) -> None:
+        if self.thrust_law not in THRUST_LAWS:
+            raise ValueError(f"thrust_law = {self.thrust_law!r} is not one of {THRUST_LAWS}")
         if not isinstance(self.atmosphere, bool):
             raise ValueError(f"atmosphere = {self.atmosphere!r} must be True or False")
         if self.tether_drag not in _TETHER_DRAG_MODELS:
