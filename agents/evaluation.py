@@ -225,6 +225,7 @@ def phase_bins(episodes: Sequence[dict[str, Any]], n_bins: int = PHASE_BINS) -> 
 
 def _split_scenarios(episodes: Sequence[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """The orbit suite's distribution episodes, and its named-scenario episodes reported apart."""
+
     def is_named(e: dict[str, Any]) -> bool:
         return e.get("suite") == "orbit" and bool(e.get("scenario"))
 
