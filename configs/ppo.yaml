@@ -5,7 +5,9 @@ AtmoTether-v0:
   policy: MlpPolicy
   n_envs: 32
   normalize: {norm_obs: true, norm_reward: true, gamma: 0.999}
-  env_kwargs: {action_rate_limit_per_s: 0.1}  # the LQR agent's slew limit; the agent keeps it
+  # The LQR agent's slew limit (the agent keeps it), and the task as it was when the shipped model was
+  # trained: 1500 s episodes with the thrust held (the defaults are now whole orbits, bulge-tracking thrust).
+  env_kwargs: {action_rate_limit_per_s: 0.1, episode_duration_s: 1500.0, thrust_law: held}
   altitude_potential: 100  # training-only potential-based shaping, agents/shaping.py
   n_steps: 256
   batch_size: 2048

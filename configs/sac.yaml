@@ -5,7 +5,9 @@ AtmoTether-v0:
   policy: MlpPolicy
   n_envs: 8
   normalize: {norm_obs: true, norm_reward: false}
-  env_kwargs: {action_rate_limit_per_s: 0.1}  # the LQR agent's slew limit; the agent keeps it
+  # The LQR agent's slew limit (the agent keeps it), and the task as it was when the shipped model was
+  # trained: 1500 s episodes with the thrust held (the defaults are now whole orbits, bulge-tracking thrust).
+  env_kwargs: {action_rate_limit_per_s: 0.1, episode_duration_s: 1500.0, thrust_law: held}
   altitude_potential: 100  # training-only potential-based shaping, agents/shaping.py
   learning_rate: lin_7.3e-4
   buffer_size: 300000

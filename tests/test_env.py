@@ -143,7 +143,7 @@ def test_rate_limit():
     ("kwargs", "pattern", "error"),
     [
         ({"tether_lenght_km": 300.0}, "unknown keyword.*tether_lenght_km", TypeError),
-        ({"tether_length_km": -5.0}, r"tether_length_km = -5.0 is outside the allowed range \[180, 400\]", ValueError),
+        ({"tether_length_km": -5.0}, r"tether_length_km = -5.0 is outside the allowed range \[250, 340\]", ValueError),
         ({"control_period_s": 0.0}, "control_period_s = 0.0", ValueError),
         ({"substeps": 2.5}, "substeps = 2.5", ValueError),
         ({"scenario": "fig12"}, "scenario = 'fig12'", ValueError),

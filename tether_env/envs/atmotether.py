@@ -86,7 +86,7 @@ error naming them):
 |---------------------------------|---------|---------------------------------------------------------------|
 | render_mode                     | None    | "human" or "rgb_array"                                        |
 | scenario                        | None    | "paper-fig10" (+10 km, no bulge), "paper-fig11" (+10 km, 25%) |
-| tether_length_km                | 300     | tether length, [180, 400]                                     |
+| tether_length_km                | 300     | tether length, [250, 340] (see below)                         |
 | lambda_eq                       | 0.5     | equilibrium attachment point, (-1, 1)                         |
 | bulge_amplitude                 | 0.25    | diurnal bulge eps, [0, 0.9]                                   |
 | bulge_apex_longitude_rad        | None    | fixed apex longitude; None: random each reset                 |
@@ -102,6 +102,16 @@ error naming them):
 | action_rate_limit_per_s         | None    | lambda slew limit, > 0                                        |
 | plant_overrides                 | None    | model fields that differ in the simulated plant only, e.g.    |
 |                                 |         | {"r_cp": 4.0, "I_p": 420.0, "density_scale": 1.3}             |
+
+**Why the tether length is limited to [250, 340] km.** The reference controller is a linearised design
+(``agents.lqr``) and the range is where it is shown to hold: its success rate on the nominal suite over
+whole orbits (``python -m scripts.evaluate --agents lqr --suite nominal --tether-length-km L``) is 86% at
+240 km, 93% at 250, 100% at 270 and 300, 99% at 320, 330 and 340, and 91% at 350. Shorter, the equilibrium
+at lambda_eq = 0.5 nears the altitude transition (at 180 and 210 km it lies past it, the plate almost
+broadside to a 0.1-0.6 Pa flow, and the sampled design is unstable); longer, the probe flies lower, the
+plate mode speeds up (2.7 rad/s at 350 km against 2.2 at 300) and starts 10 km deep, where the dynamic
+pressure is 3.5 times higher, outrun a plate loop sampled every 0.5 s. The analysis
+(:mod:`tether_env.analysis`) covers the paper's whole 180-300 km range.
 
 A scenario fixes the initial state (exactly +10 km, no other perturbation, phi = phi_b = 0) and the bulge,
 so it cannot be combined with the keywords that set those.
@@ -148,6 +158,9 @@ OBSERVATION_SCALE = np.array([10e3, 0.05, 0.3, 50.0, 4e-6, 1e-4, 0.5])
 N_OBS = N_LINEAR_STATE + 3
 PREVIOUS_LAMBDA = N_OBS - 1  # observation index of the lambda applied at the previous step
 
+#: Tether lengths the environment accepts, km (see the docstring: where the reference design holds).
+TETHER_LENGTH_RANGE_KM = (250.0, 340.0)
+
 _RESET_OPTIONS = ("altitude_offset_km", "bulge_amplitude", "bulge_apex_longitude_rad", "plant_overrides")
 
 
@@ -185,7 +198,7 @@ class AtmoTetherConfig:
             clash = [name for name in fixed if getattr(self, name) is not None]
             if clash:
                 raise ValueError(f"scenario = {self.scenario!r} fixes {clash}; do not pass them with it")
-        check_range("tether_length_km", self.tether_length_km, 180.0, 400.0)
+        check_range("tether_length_km", self.tether_length_km, *TETHER_LENGTH_RANGE_KM)
         check_range("lambda_eq", self.lambda_eq, -1.0, 1.0, low_open=True, high_open=True)
         for name, high in (
             ("bulge_amplitude", 0.9),

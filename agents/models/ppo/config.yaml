@@ -8,6 +8,8 @@ AtmoTether-v0:
     gamma: 0.999
   env_kwargs:
     action_rate_limit_per_s: 0.1
+    episode_duration_s: 1500.0
+    thrust_law: held
   altitude_potential: 100
   n_steps: 256
   batch_size: 2048

@@ -7,6 +7,8 @@ AtmoTether-v0:
     norm_reward: false
   env_kwargs:
     action_rate_limit_per_s: 0.1
+    episode_duration_s: 1500.0
+    thrust_law: held
   altitude_potential: 100
   learning_rate: lin_7.3e-4
   buffer_size: 300000
