@@ -3,7 +3,7 @@
 * ``lqr``: :class:`agents.lqr.LQRAgent`, the reference policy built from the environment's linearisation.
 * ``ppo``, ``sac``: Stable-Baselines3 policies trained from ``configs/``, shipped in ``agents/models/``.
 * ``LABEL=MODEL_DIR``: any other trained policy, e.g. ``mine=runs/ppo_s1`` (a run directory of
-  ``scripts/train.py``), shown as ``LABEL``.
+  ``atmotether train``), shown as ``LABEL``.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def make_agent(name: str, env: gym.Env) -> Any:
 
             raise MissingFileError(
                 f"agent {name!r}: no trained model is shipped in {model_dir}; train one with "
-                f"`python -m scripts.train --config configs/{name}.yaml` and ship it with `python -m scripts.ship`"
+                f"`atmotether train --config configs/{name}.yaml` and ship it with `atmotether ship RUN_DIR`"
             )
         from agents.sb3 import SB3Agent
 

@@ -1,7 +1,12 @@
-"""Command-line plumbing shared by the scripts: a user's mistake is one line on stderr and exit status 2.
+"""The ``atmotether`` command and the plumbing its commands share: a user's mistake is one line on stderr and
+exit status 2.
 
-A script raises :class:`UserError` for anything the user can fix (a bad flag or config value, a missing or
-incomplete file, a run folder in use) and wraps its ``main`` in :func:`run_cli`::
+``atmotether COMMAND ...`` runs one of :data:`COMMANDS`; each is a module of :mod:`agents.commands` with
+``add_arguments(parser)`` (its flags) and ``run(args, command)`` (what it does), and each has a script,
+``python -m scripts.<name>`` in the repository, that parses the same flags with :func:`run_command`.
+
+A command raises :class:`UserError` for anything the user can fix (a bad flag or config value, a missing or
+incomplete file, an output folder in use) and runs under :func:`run_cli`::
 
     from agents.cli import ArgumentParser, UserError, run_cli
 
@@ -21,15 +26,22 @@ Every other exception is a bug and keeps its traceback. Library errors that are 
 from __future__ import annotations
 
 import argparse
+import math
+import shlex
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from importlib import import_module
 from pathlib import Path
+from types import ModuleType
 from typing import Any, NoReturn
 
 #: The exit status of a user's mistake (the same as argparse's).
 USAGE_EXIT = 2
 #: The exit status after Ctrl-C (128 + SIGINT).
 INTERRUPT_EXIT = 130
+#: The subcommands of ``atmotether``, each the module ``agents.commands.<name>``.
+COMMANDS = ("reproduce", "evaluate", "train", "ship", "compare", "benchmark")
+PROG = "atmotether"
 
 
 class UserError(Exception):
@@ -70,3 +82,111 @@ def run_cli(main: Callable[[list[str] | None], Any], argv: list[str] | None = No
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         raise SystemExit(INTERRUPT_EXIT) from None
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Checks the commands share
+
+
+def check_at_least(flag: str, value: float | None, minimum: float) -> None:
+    """A :class:`UserError` unless ``value`` (a flag's, ``None`` when not given) is at least ``minimum``."""
+    if value is not None and not (math.isfinite(value) and value >= minimum):
+        raise UserError(f"{flag} {value} must be at least {minimum}")
+
+
+def check_seed(flag: str, value: int | None) -> None:
+    """A :class:`UserError` unless ``value`` is a seed: an integer >= 0 (``None``: not given)."""
+    if value is not None and value < 0:
+        raise UserError(f"{flag} {value} must be an integer >= 0")
+
+
+def split_list(flag: str, text: str) -> list[str]:
+    """The comma-separated entries of a flag's value, stripped; none at all is a :class:`UserError`."""
+    items = [item.strip() for item in text.split(",") if item.strip()]
+    if not items:
+        raise UserError(f"{flag} {text!r} names nothing")
+    return items
+
+
+def add_output_arguments(parser: argparse.ArgumentParser, default: Path, what: str) -> None:
+    """``--out`` (a folder, default ``default``) and ``--overwrite`` (write into a non-empty one)."""
+    parser.add_argument("--out", type=Path, default=default, help=f"the folder for {what} (default {default})")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="write into --out even if it is not empty, replacing its files"
+    )
+
+
+def prepare_output_folder(out: Path, overwrite: bool) -> None:
+    """Create ``out``; one that holds anything is a :class:`UserError` unless ``overwrite``."""
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} is a file, not a folder")
+    if out.is_dir() and not overwrite and any(out.iterdir()):
+        raise UserError(f"--out {out} is not empty: choose another folder, or give --overwrite to write into it")
+    out.mkdir(parents=True, exist_ok=True)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Commands: one parser definition each, for the script and for ``atmotether COMMAND``
+
+
+def command_module(name: str) -> ModuleType:
+    """The module of command ``name`` (``agents.commands.<name>``)."""
+    return import_module(f"agents.commands.{name}")
+
+
+def _summary(module: ModuleType) -> str:
+    return (module.__doc__ or "").strip().splitlines()[0].rstrip(".")
+
+
+def command_parser(module: ModuleType, prog: str | None = None) -> ArgumentParser:
+    """The parser of one command module: its docstring as the description, its ``add_arguments``."""
+    parser = ArgumentParser(prog=prog, description=module.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    module.add_arguments(parser)
+    return parser
+
+
+def run_command(module: ModuleType, argv: Sequence[str] | None = None, prog: str | None = None) -> Any:
+    """Parse ``argv`` (``None``: ``sys.argv[1:]``) with the command's parser and run it; what it returns.
+
+    :param module: a module of :mod:`agents.commands`.
+    :param prog: the command as the user types it (``python -m scripts.evaluate``), for the usage and the
+        command line recorded in the outputs.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = command_parser(module, prog).parse_args(argv)
+    return module.run(args, command=shlex.join([*shlex.split(prog or module.__name__), *argv]))
+
+
+def build_parser() -> ArgumentParser:
+    """The parser of ``atmotether``: one subcommand per entry of :data:`COMMANDS`."""
+    parser = ArgumentParser(
+        prog=PROG,
+        description="AtmoTether: the paper's reproduction, the evaluation of agents, training, shipping, the "
+        "policy comparison and the benchmark. `atmotether COMMAND --help` lists a command's flags.",
+    )
+    from tether_env.provenance import installed_version
+
+    parser.add_argument("--version", action="version", version=installed_version())
+    commands = parser.add_subparsers(dest="_command", metavar="COMMAND", required=True)
+    for name in COMMANDS:
+        module = command_module(name)
+        sub = commands.add_parser(
+            name,
+            help=_summary(module),
+            description=module.__doc__,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        module.add_arguments(sub)
+        sub.set_defaults(_run=module.run)
+    return parser
+
+
+def _dispatch(argv: list[str] | None) -> Any:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    return args._run(args, command=shlex.join([PROG, *argv]))
+
+
+def main(argv: list[str] | None = None) -> None:
+    """The ``atmotether`` command (the entry point in ``pyproject.toml``): mistakes are one line and status 2."""
+    run_cli(_dispatch, argv, prog=PROG)

@@ -298,13 +298,22 @@ class EvaluationHistory:
             raise RunFolderError(f"{path} is not a readable evaluation history ({err})") from None
 
 
-def learning_curve_returns(run: Path) -> list[float]:
-    """The mean evaluation returns of ``run``'s ``learning_curve.csv``, in order."""
+def read_learning_curve(run: str | Path) -> dict[str, NDArray[np.float64]]:
+    """The columns of ``run``'s ``learning_curve.csv`` (:data:`CURVE_COLUMNS`), each an array in row order."""
     path = Path(run) / LEARNING_CURVE
     if not path.exists():
         raise MissingFileError(f"{run}: {LEARNING_CURVE} is missing")
     with path.open() as fh:
-        return [float(row["mean_eval_return"]) for row in csv.DictReader(fh)]
+        rows = list(csv.DictReader(fh))
+    try:
+        return {key: np.array([float(row[key]) for row in rows], dtype=np.float64) for key in CURVE_COLUMNS}
+    except (KeyError, TypeError, ValueError) as err:
+        raise RunFolderError(f"{path} is not a learning curve with the columns {CURVE_COLUMNS} ({err!r})") from None
+
+
+def learning_curve_returns(run: str | Path) -> list[float]:
+    """The mean evaluation returns of ``run``'s ``learning_curve.csv``, in order."""
+    return read_learning_curve(run)["mean_eval_return"].tolist()
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -37,34 +37,16 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize, s
 from agents import runs
 from agents.cli import MissingFileError
 from agents.config import ConfigError, TrainConfig, algorithm_class
-from agents.provenance import git_commit, package_versions
+from agents.settings import TrainSettings
 from agents.shaping import PotentialShaping
 from tether_env.envs.sb3 import AtmoTetherSB3VecEnv, check_seed
+from tether_env.provenance import git_commit, package_versions
 
 log = logging.getLogger(__name__)
 
 EVAL_ENVS = 4
 EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes never share seeds with training ones
 TORCH_THREADS = 1
-
-
-@dataclass(frozen=True)
-class TrainSettings:
-    """How often a run evaluates and checkpoints; saved in ``run.json`` and kept by every resume.
-
-    :param eval_freq: environment steps between evaluations (>= 1).
-    :param eval_episodes: episodes per evaluation (>= 1).
-    :param checkpoint_freq: environment steps between checkpoints (>= 1).
-    """
-
-    eval_freq: int = 50_000
-    eval_episodes: int = 8
-    checkpoint_freq: int = 500_000
-
-    def __post_init__(self) -> None:
-        for name, value in asdict(self).items():
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ConfigError(f"{name} = {value!r} must be an integer >= 1")
 
 
 def make_env(cfg: TrainConfig, n_envs: int, seed: int, training: bool, normalize: bool = True) -> VecEnv:

@@ -1,82 +1,25 @@
-"""Train a Stable-Baselines3 agent on AtmoTether-v0 from a zoo-format config.
+"""Train a Stable-Baselines3 agent on AtmoTether-v0 from a zoo-format config: ``atmotether train`` in the
+repository.
 
     python -m scripts.train --config configs/ppo.yaml [--algo ppo] [--seed N] [--timesteps N] [--out runs/]
-    python -m scripts.train --resume runs/ppo_s0 [--timesteps N]   # continue (and extend to N steps in all)
+    python -m scripts.train --resume runs/ppo_s0 [--timesteps N]
 
-The algorithm is ``--algo``, or the config file's stem when that names one (``ppo.yaml``, ``sac.yaml``). A new
-run goes into ``OUT/<algo>_s<seed>``; the folder's contents are described in :mod:`agents.runs`, the training
-in :mod:`agents.training`. A resumed run keeps its evaluation and checkpoint frequencies. Ctrl-C saves a
-checkpoint. A mistake (a bad config or flag, a missing file, a run folder in use by another process) is one
-line on stderr and exit status 2.
+The flags are :mod:`agents.commands.train`'s (``--help`` lists them); the training is :mod:`agents.training`,
+the run folder :mod:`agents.runs`.
 """
 
 from __future__ import annotations
 
-import argparse
-import logging
-import shlex
-import sys
 from pathlib import Path
 
-from agents.cli import ArgumentParser, UserError, run_cli
-from agents.config import ALGORITHMS, load_config
-from agents.training import TrainSettings, resume_run, start_run
-
-_FREQUENCIES = ("eval_freq", "eval_episodes", "checkpoint_freq")
-
-
-def _parser() -> ArgumentParser:
-    parser = ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--config", type=Path, help="a zoo-format config, e.g. configs/ppo.yaml")
-    parser.add_argument("--algo", choices=ALGORITHMS, help="the config's algorithm (default: the file's stem)")
-    parser.add_argument("--seed", type=int, help="training seed, an integer >= 0 (default 0)")
-    parser.add_argument("--timesteps", type=int, help="the budget in steps: overrides n_timesteps, or extends --resume")
-    parser.add_argument("--out", type=Path, help="where new run folders go (default runs/)")
-    parser.add_argument("--resume", type=Path, help="a run folder to continue")
-    defaults = TrainSettings()
-    parser.add_argument("--eval-freq", type=int, help=f"steps between evaluations (default {defaults.eval_freq})")
-    parser.add_argument("--eval-episodes", type=int, help=f"episodes per evaluation (default {defaults.eval_episodes})")
-    parser.add_argument(
-        "--checkpoint-freq", type=int, help=f"steps between checkpoints (default {defaults.checkpoint_freq})"
-    )
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    return parser
+from agents.cli import run_cli, run_command
+from agents.commands import train
 
 
 def main(argv: list[str] | None = None) -> Path:
-    """Train or resume a run; returns its folder."""
-    args = _parser().parse_args(argv)
-    command = "python -m scripts.train " + shlex.join(sys.argv[1:] if argv is None else argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
-    given = {name: getattr(args, name) for name in _FREQUENCIES if getattr(args, name) is not None}
-    for name, value in given.items():
-        if value < 1:
-            raise UserError(f"--{name.replace('_', '-')} {value} must be at least 1")
-    if args.timesteps is not None and args.timesteps < 1:
-        raise UserError(f"--timesteps {args.timesteps} must be at least 1")
-    if args.resume is not None:
-        own = [f"--{name}" for name in ("config", "algo", "seed", "out") if getattr(args, name) is not None]
-        if own:
-            raise UserError(f"--resume continues a run with its own config, seed and folder: leave out {' '.join(own)}")
-        resume_run(args.resume, args.timesteps, command, progress=not args.no_progress, **given)
-        return args.resume
-    if args.config is None:
-        raise UserError("give --config CONFIG (or --resume RUN_DIR)")
-    seed = 0 if args.seed is None else args.seed
-    if seed < 0:
-        raise UserError(f"--seed {seed} must be an integer >= 0")
-    cfg = load_config(args.config, args.algo)
-    if args.timesteps is not None:
-        cfg = cfg.with_timesteps(args.timesteps)
-    run = (args.out or Path("runs")) / f"{cfg.algorithm}_s{seed}"
-    start_run(cfg, run, seed, TrainSettings(**given), command, str(args.config), progress=not args.no_progress)
-    return run
-
-
-def cli() -> None:
-    """The command line: mistakes are one line on stderr and exit status 2 (:func:`agents.cli.run_cli`)."""
-    run_cli(main)
+    """Train or resume as the command line asks; the run folder. A mistake raises :class:`agents.cli.UserError`."""
+    return run_command(train, argv, prog="python -m scripts.train")
 
 
 if __name__ == "__main__":
-    cli()
+    run_cli(main)

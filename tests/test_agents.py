@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 from agents import make_agent
+from agents.cli import UserError
 from agents.evaluation import aggregate, suite_episodes
 from agents.lqr import LQRAgent
+from agents.report import METRICS
 from scripts import evaluate
 
 
@@ -95,7 +97,7 @@ def test_aggregate_metrics():
 def test_evaluate_paper_suite_end_to_end(tmp_path):
     results = evaluate.main(["--agents", "lqr", "--suite", "paper", "--out", str(tmp_path), "--workers", "1"])
     lqr = results["paper"]["lqr"]
-    for metric in evaluate.METRICS:
+    for metric in METRICS:
         assert metric in lqr
     assert lqr["success_rate"] == 1.0
     saved = json.loads((tmp_path / "results.json").read_text())
@@ -115,5 +117,6 @@ def test_evaluate_is_deterministic_across_worker_counts(tmp_path):
 
 
 def test_evaluate_rejects_unknown_agents(tmp_path):
-    with pytest.raises(SystemExit):
-        evaluate.main(["--agents", "lqr,dqn", "--out", str(tmp_path)])
+    with pytest.raises(UserError, match="agent = 'dqn' is not one of"):
+        evaluate.main(["--agents", "lqr,dqn", "--out", str(tmp_path / "out")])
+    assert not (tmp_path / "out").exists()

@@ -5,6 +5,7 @@ import math
 
 import pytest
 
+from agents.cli import UserError
 from scripts import reproduce_paper
 
 ROW_KEYS = {
@@ -110,10 +111,10 @@ def test_report_orbit_section(output):
 
 
 def test_rejects_too_short_runs(tmp_path):
-    with pytest.raises(SystemExit):
+    with pytest.raises(UserError, match=r"--orbits = 1\.0 must be at least 3"):
         reproduce_paper.main(["--out", str(tmp_path), "--orbits", "1"])
 
 
 def test_rejects_a_bad_number_of_orbit_phases(tmp_path):
-    with pytest.raises(SystemExit):
+    with pytest.raises(UserError, match=r"--orbit-phases = 0 is outside the allowed range \[1, 64\]"):
         reproduce_paper.main(["--out", str(tmp_path), "--orbit-phases", "0"])

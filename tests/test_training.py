@@ -16,6 +16,7 @@ from agents import runs
 from agents.cli import MissingFileError, UserError, run_cli
 from agents.config import RULES, ConfigError, algorithm_class, load_config, parse_config
 from agents.sb3 import SB3Agent
+from agents.shipping import validation_score
 from scripts import ship, train
 
 ENV = "AtmoTether-v0"
@@ -469,7 +470,7 @@ def test_ship_chooses_among_seeds_by_their_last_training_evaluations(tmp_path, m
 
     monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
     runs_ = [ppo_run, _train(tmp_path, "ppo", seed=1)]
-    scores = [ship.validation_score(run, 2) for run in runs_]
+    scores = [validation_score(run, 2) for run in runs_]
     target = ship.main([*map(str, runs_), "--last", "2"])
     best = runs_[int(np.argmax(scores))]
     assert (target / "run.json").read_text() == (best / "run.json").read_text()
@@ -485,7 +486,7 @@ def test_evaluate_a_run_directory_beside_the_lqr(tmp_path, ppo_run):
     results = evaluate.main([*argv, str(out)])
     assert set(results["nominal"]) == {"lqr", "mine"}
     assert "paired_return_difference_vs_lqr" in results["nominal"]["mine"]
-    with pytest.raises(SystemExit):
+    with pytest.raises(UserError, match="a label other than"):
         evaluate.main(["--agents", f"ppo={ppo_run}", "--out", str(out)])  # a label must not hide a shipped agent
 
 
