@@ -71,3 +71,28 @@ def test_impossible_equilibrium_says_so():
     # A 1500 km tether from an orbiter at 300 km would have to lie flat: the branch ends near 1250 km.
     with pytest.raises(EquilibriumError, match=r"no equilibrium for l_t = 1500 km .* cannot be continued"):
         equilibrium_at(TetherModel().replace(l_t=1500e3), 0.5)
+
+
+@pytest.mark.parametrize(
+    ("changes", "pattern"),
+    [
+        ({"l_t": "300e3"}, r"l_t = '300e3' is not a number \(str\); allowed range \(0, inf\)"),
+        ({"m_p": b"500"}, r"m_p = b'500' is not a number \(bytes\)"),
+        ({"H": True}, r"H = True is not a number \(bool\)"),
+        ({"I_p": np.bool_(True)}, r"I_p = np.True_ is not a number \(bool\)"),
+        ({"rho0": 5.5e-8 + 0j}, r"rho0 = \(5.5e-08\+0j\) is not a number \(complex\)"),
+        ({"density_scale": [1.0]}, r"density_scale = \[1.0\] is not a number \(list\)"),
+        ({"r_cp": np.array([4.0])}, r"r_cp = array\(\[4.\]\) is not a number \(ndarray\)"),
+        ({"bulge_amplitude": "0.25"}, r"bulge_amplitude = '0.25' is not a number"),
+    ],
+)
+def test_strings_bools_and_containers_are_not_numbers(changes, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        TetherModel().replace(**changes)
+
+
+@pytest.mark.parametrize(
+    "value", [300e3, 300_000, np.float32(300e3), np.float64(300e3), np.int64(300_000), np.array(3e5)]
+)
+def test_real_numbers_of_any_numeric_type_are_accepted(value):
+    assert TetherModel().replace(l_t=value).system.l_t == value

@@ -11,13 +11,28 @@ Names follow the symbols of Biswell & Puig-Suari (1999), Tables 1 and 2; every v
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, fields, replace
 from typing import Literal
+
+import numpy as np
 
 TetherDragModel = Literal["paper", "exact"]
 _TETHER_DRAG_MODELS = ("paper", "exact")
 ThrustLaw = Literal["held", "bulge_tracking"]
 THRUST_LAWS = ("held", "bulge_tracking")
+#: numpy dtype kinds of real numbers: signed and unsigned integers, floating (not bool, complex, str, object).
+REAL_DTYPE_KINDS = "iuf"
+
+
+def is_real_number(value: object) -> bool:
+    """Whether ``value`` is a real number: an int, a float, a numpy integer or floating scalar, or a 0-d
+    array of one; not a bool, a string or bytes (which ``float()`` would convert), a complex or an object."""
+    if isinstance(value, (bool, np.bool_)):
+        return False
+    if isinstance(value, numbers.Real):
+        return True
+    return isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in REAL_DTYPE_KINDS
 
 
 def check_range(
@@ -34,19 +49,17 @@ def check_range(
     Parameters
     ----------
     name: the parameter's name, as the user spells it.
-    value: the value to check; NaN and infinities are always rejected.
+    value: the value to check: a real number (:func:`is_real_number`; a string, a bool or anything else is
+        rejected, not converted); NaN and infinities are always rejected.
     low, high: the bounds of the allowed range.
     low_open, high_open: whether the bound itself is excluded.
     """
     lo = "(" if low_open or math.isinf(low) else "["
     hi = ")" if high_open or math.isinf(high) else "]"
     allowed = f"{lo}{low:g}, {high:g}{hi}"
-    if isinstance(value, bool):
-        raise ValueError(f"{name} = {value!r} is not a number; allowed range {allowed}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} = {value!r} is not a number; allowed range {allowed}") from None
+    if not is_real_number(value):
+        raise ValueError(f"{name} = {value!r} is not a number ({type(value).__name__}); allowed range {allowed}")
+    v = float(value)
     value = v  # report numpy scalars as plain numbers
     ok = math.isfinite(v)
     ok = ok and (v > low if low_open else v >= low)
