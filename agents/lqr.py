@@ -36,11 +36,9 @@ from numpy.typing import NDArray
 from tether_env.analysis.disturbance import BulgeRegulator, bulge_regulator
 from tether_env.analysis.linearize import linearize
 from tether_env.analysis.lqr import PAPER_Q, PAPER_R, SLOW_STATES, SampledDesign, design_two_time_scale
-from tether_env.envs.atmotether import N_OBS, AtmoTetherTask, slew_limited, state_deviation
+from tether_env.envs.atmotether import AtmoTetherTask
+from tether_env.envs.observation import COS_PSI, N_OBS, SIN_PSI, slew_limited, state_deviation
 from tether_env.physics.params import check_range
-
-#: Observation entries of the bulge phase psi = phi - phi_b.
-_SIN_PSI, _COS_PSI = 7, 8
 
 #: Slow-LQR weights on (R_p, theta_t, Rdot_p, phidot, thetadot_t): the paper's Eq. 16 on those states, but
 #: theta_t's 0.1 raised to 300 (see the module docstring).
@@ -107,7 +105,7 @@ class LQRAgent:
     def command(self, observation: NDArray) -> NDArray[np.float32]:
         """The control law's lambda before the slew limit, saturated to [-1, 1], (..., 1)."""
         obs = np.asarray(observation, dtype=np.float64)
-        dx_ss, dlam_ss = self.regulator.steady_state(self.bulge_amplitude, obs[..., _SIN_PSI], obs[..., _COS_PSI])
+        dx_ss, dlam_ss = self.regulator.steady_state(self.bulge_amplitude, obs[..., SIN_PSI], obs[..., COS_PSI])
         lam = self.equilibrium.lam + dlam_ss + self.design.delta_lambda(state_deviation(obs) - dx_ss)
         return np.clip(lam, -1.0, 1.0)[..., None].astype(np.float32)
 

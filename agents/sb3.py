@@ -27,7 +27,8 @@ from numpy.typing import NDArray
 
 from agents.config import algorithm_class
 from agents.runs import RunFolderError, read_model_folder
-from tether_env.envs.atmotether import AtmoTetherConfig, slew_limited
+from tether_env.envs.atmotether import AtmoTetherConfig
+from tether_env.envs.observation import slew_limited
 
 
 class SB3Agent:

@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from tether_env.envs.atmotether import state_deviation
+from tether_env.envs.observation import state_deviation
 from tether_env.physics.params import check_range
 from tether_env.physics.state import THETA_P, THETA_P_DOT, R
 

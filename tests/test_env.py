@@ -2,16 +2,19 @@
 
 import math
 import pickle
+import tracemalloc
 import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 
 import tether_env
 from agents.lqr import LQRAgent
-from tether_env.envs.atmotether import AtmoTetherEnv
+from tether_env.envs import atmotether
+from tether_env.envs.atmotether import RENDER_HISTORY_STEPS, AtmoTetherEnv
 
 
 @pytest.fixture
@@ -230,3 +233,222 @@ def test_default_substep_is_the_verified_rk4_step():
     from tether_env.physics.model import RK4_SUBSTEP_S
 
     assert AtmoTetherEnv().task.substep_s == pytest.approx(RK4_SUBSTEP_S)
+
+
+# ---------------------------------------------------------------------- call order
+
+
+def test_step_before_reset_raises_wrapped_or_not():
+    with pytest.raises(ResetNeeded, match=r"reset\(\)"):
+        AtmoTetherEnv().step(np.array([0.5], np.float32))
+    with pytest.raises(ResetNeeded):
+        gym.make("AtmoTether-v0").step(np.array([0.5], np.float32))
+    with pytest.raises(ResetNeeded, match=r"call reset\(\) before render\(\)"):
+        AtmoTetherEnv(render_mode="rgb_array").render()
+
+
+def test_step_after_termination_raises_until_reset():
+    env = AtmoTetherEnv(scenario="paper-fig10")
+    env.reset(seed=0)
+    _, _, terminated, _, info = env.step(np.array([-1.0], np.float32))
+    assert terminated and info["termination"] == "slack_tether"
+    with pytest.raises(ResetNeeded, match=r"terminated \(slack_tether\); call reset\(\) before step\(\)"):
+        env.step(np.array([0.5], np.float32))
+    env.reset(seed=0)
+    assert not env.step(np.array([0.5], np.float32))[2]
+
+
+def test_step_after_truncation_raises_until_reset():
+    env = AtmoTetherEnv(scenario="paper-fig10", episode_duration_s=1.0)
+    env.reset(seed=0)
+    assert not env.step(np.array([0.5], np.float32))[3]
+    assert env.step(np.array([0.5], np.float32))[3]
+    with pytest.raises(ResetNeeded, match=r"truncated at its time limit \(1 s\)"):
+        env.step(np.array([0.5], np.float32))
+    env.reset()
+    env.step(np.array([0.5], np.float32))
+
+
+def test_a_failed_reset_leaves_the_env_needing_one():
+    env = AtmoTetherEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="altitude_offset_km"):
+        env.reset(options={"altitude_offset_km": 99.0})
+    with pytest.raises(ResetNeeded, match="last reset"):
+        env.step(np.array([0.5], np.float32))
+
+
+# ---------------------------------------------------------------------- numbers must be real numbers
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "pattern"),
+    [
+        ({"lambda_eq": "0.5"}, r"lambda_eq = '0.5' is not a number \(str\); allowed range \(-1, 1\)"),
+        ({"tether_length_km": "300"}, r"tether_length_km = '300' is not a number \(str\); allowed range \[250, 340\]"),
+        ({"max_altitude_error_km": b"40"}, r"max_altitude_error_km = b'40' is not a number \(bytes\)"),
+        ({"control_period_s": True}, r"control_period_s = True is not a number \(bool\)"),
+        ({"episode_duration_s": "100"}, r"episode_duration_s = '100' is not a number"),
+        ({"bulge_amplitude": "0.1"}, r"bulge_amplitude = '0.1' is not a number"),
+        ({"action_rate_limit_per_s": "0.1"}, r"action_rate_limit_per_s = '0.1' is not a number"),
+        ({"plant_overrides": {"r_cp": "4.0"}}, r"r_cp = '4.0' is not a number"),
+        ({"scenario": {}}, r"scenario = \{\} is not one of"),
+        ({"thrust_law": ["held"]}, r"thrust_law = \['held'\] is not one of"),
+    ],
+)
+def test_keywords_must_be_real_numbers_not_strings_or_bools(kwargs, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        AtmoTetherEnv(**kwargs)
+
+
+def test_numpy_scalars_are_numbers():
+    env = AtmoTetherEnv(lambda_eq=np.float32(0.5), tether_length_km=np.int64(300), substeps=np.int32(5))
+    env.reset(seed=np.int64(1), options={"altitude_offset_km": np.float64(2.0)})
+    assert env.step(np.float32(0.5))[4]["lambda_applied"] == 0.5
+
+
+@pytest.mark.parametrize(
+    ("options", "pattern"),
+    [
+        ({"altitude_offset_km": "5"}, r"altitude_offset_km = '5' is not a number \(str\); allowed range \[-30, 30\]"),
+        ({"bulge_amplitude": True}, r"bulge_amplitude = True is not a number"),
+        ({"bulge_apex_longitude_rad": "1"}, r"bulge_apex_longitude_rad = '1' is not a number"),
+        ({"plant_overrides": {"I_p": "400"}}, r"I_p = '400' is not a number"),
+        ({"plant_overrides": "r_cp"}, r"options\['plant_overrides'\] = 'r_cp' must be a dict of model parameters"),
+        ("abc", r"options = 'abc' \(str\) must be a dict of reset options or None; known: \['altitude_offset_km'"),
+        ([("altitude_offset_km", 1.0)], r"options = \[\('altitude_offset_km', 1.0\)\] \(list\) must be a dict"),
+        ({1: 2.0}, r"unknown reset option\(s\) \[1\]"),
+    ],
+)
+def test_bad_reset_options_name_themselves(env, options, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        env.reset(seed=0, options=options)
+
+
+@pytest.mark.parametrize(
+    "action", ["0.5", True, {}, None, b"1", 0.5j, [0.1, "a"], np.array([True]), [[0.1], [0.2, 0.3]]]
+)
+def test_actions_must_be_one_real_number(env, action):
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action .*a commanded lambda in \[-1, 1\]"):
+        env.step(action)
+
+
+@pytest.mark.parametrize("action", [0.5, 1, np.float64(0.5), np.array(0.5), [0.5], np.array([[0.5]]), (0.5,)])
+def test_real_actions_of_one_value_are_accepted(env, action):
+    env.reset(seed=0)
+    assert env.step(action)[4]["lambda_applied"] == pytest.approx(min(float(np.ravel(action)[0]), 1.0))
+
+
+@pytest.mark.parametrize("seed", ["3", True, -1, 3.0, [3]])
+def test_seeds_must_be_non_negative_integers(seed):
+    with pytest.raises(ValueError, match=r"seed = .* must be an integer in \[0, inf\) or None"):
+        AtmoTetherEnv().reset(seed=seed)
+    with pytest.raises(ValueError, match=r"seed = .* must be an integer in \[0, inf\) or None"):
+        gym.make("AtmoTether-v0").reset(seed=seed)
+
+
+def test_a_numpy_integer_seed_is_the_same_seed():
+    a, _ = AtmoTetherEnv().reset(seed=np.int64(3))
+    b, _ = AtmoTetherEnv().reset(seed=3)
+    assert np.array_equal(a, b)
+
+
+# ---------------------------------------------------------------------- plant overrides applied or rejected
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "instead"),
+    [
+        ("bulge_amplitude", 0.1, "the bulge_amplitude keyword or reset option"),
+        ("bulge_apex_longitude_rad", 1.0, "the bulge_apex_longitude_rad keyword or reset option"),
+        ("thrust_law", "held", "the thrust_law keyword"),
+    ],
+)
+def test_overrides_the_episode_sets_itself_are_rejected(key, value, instead):
+    pattern = rf"\['{key}'\] = .* would be ignored: each episode sets {key} itself; use {instead} instead"
+    with pytest.raises(ValueError, match=r"^plant_overrides" + pattern):
+        AtmoTetherEnv(plant_overrides={key: value})
+    env = AtmoTetherEnv()
+    with pytest.raises(ValueError, match=r"^options\['plant_overrides'\]" + pattern):
+        env.reset(seed=0, options={"plant_overrides": {key: value}})
+
+
+def test_plant_overrides_are_applied():
+    env = AtmoTetherEnv(bulge_amplitude=0.0)
+    nominal = env.reset(seed=0)[1]["dynamic_pressure_Pa"]
+    denser = env.reset(seed=0, options={"plant_overrides": {"density_scale": 1.5}})[1]["dynamic_pressure_Pa"]
+    assert denser == pytest.approx(1.5 * nominal)
+    shorter = AtmoTetherEnv(plant_overrides={"l_t": 290e3})
+    assert shorter.reset(seed=0)[1]["tension_N"] != env.reset(seed=0)[1]["tension_N"]
+
+
+# ---------------------------------------------------------------------- the reward's range
+
+
+@pytest.mark.parametrize("lambda_eq", [-0.5, 0.0, 0.5, 0.9])
+def test_rewards_lie_in_the_documented_range_for_every_lambda_eq(lambda_eq):
+    env = AtmoTetherEnv(lambda_eq=lambda_eq)
+    low, high = env.reward_range
+    assert (low, high) == (pytest.approx(-0.1 * (1.0 + abs(lambda_eq)) ** 2), 1.0)
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    rewards = []
+    for _ in range(300):
+        _, r, terminated, truncated, _ = env.step(rng.uniform(-1.5, 1.5, size=1).astype(np.float32))
+        rewards.append(r)
+        if terminated or truncated:
+            env.reset()
+    assert low <= min(rewards) and max(rewards) <= high
+    # The far end of the range: 10 km off (the altitude term ~ 1e-22) at the farthest lambda.
+    env.reset(seed=0, options={"altitude_offset_km": 10.0})
+    far = -1.0 if lambda_eq >= 0 else 1.0
+    assert env.step(np.array([far], np.float32))[1] == pytest.approx(low, abs=1e-9)
+
+
+def test_the_old_range_was_only_true_at_lambda_eq_one_half():
+    assert AtmoTetherEnv().reward_range == (pytest.approx(-0.225), 1.0)
+    assert AtmoTetherEnv(lambda_eq=0.9).reward_range[0] == pytest.approx(-0.361)
+    assert "-0.1 (1 + |lambda_eq|)^2" in atmotether.__doc__
+
+
+# ---------------------------------------------------------------------- documentation tables
+
+
+def test_info_table_lists_exactly_the_info_keys(env):
+    section = atmotether.__doc__.split("## Info")[1].split("##")[0]
+    documented = {line.split("|")[1].strip() for line in section.splitlines() if line.startswith("| ")} - {"key", ""}
+    _, info = env.reset(seed=0)
+    assert documented == {*info, "termination"}
+
+
+# ---------------------------------------------------------------------- memory over long episodes
+
+
+def test_memory_stays_flat_over_a_long_episode():
+    """The render history is a ring buffer: over a long episode memory does not grow with the steps."""
+    env = AtmoTetherEnv(scenario="paper-fig10", episode_duration_s=1e6, render_mode="rgb_array")  # 2M steps
+    agent = LQRAgent(env)
+    obs, _ = env.reset(seed=0)
+
+    def run(steps):
+        nonlocal obs
+        for _ in range(steps):
+            obs, _, terminated, truncated, info = env.step(agent.act(obs))
+            assert not (terminated or truncated)
+        return info
+
+    tracemalloc.start()
+    try:
+        run(RENDER_HISTORY_STEPS + 1000)  # the buffer is full
+        filled = tracemalloc.get_traced_memory()[0]
+        info = run(5_000)
+        grown = tracemalloc.get_traced_memory()[0] - filled
+    finally:
+        tracemalloc.stop()
+    assert grown < 100_000  # bytes; the whole history kept: ~1 MB more
+    history = env.unwrapped._history
+    assert len(history) == RENDER_HISTORY_STEPS and history[-1] == (info["time_s"], info["altitude_error_km"])
+    assert history[0][0] == pytest.approx(info["time_s"] - (RENDER_HISTORY_STEPS - 1) * 0.5)
+    frame = env.render()
+    assert frame.shape == (480, 640, 3)

@@ -5,6 +5,7 @@ import re
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.error import ResetNeeded
 from gymnasium.vector import AutoresetMode
 
 import tether_env  # noqa: F401
@@ -172,3 +173,122 @@ def test_sb3_seed_rejects_what_is_not_a_non_negative_integer(seed):
     with pytest.raises(ValueError, match=rf"seed = {re.escape(repr(seed))} must be an integer in \[0, inf\) or None"):
         venv.seed(seed)
     assert venv.seed(np.int64(7)) == [7, 8]
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"action_rate_limit_per_s": 0.05},
+        {"plant_overrides": {"l_t": 250e3}},  # fewer tether-drag quadrature nodes than the task's model
+        {"tether_length_km": 250.0, "plant_overrides": {"H": 7.5e3}},  # more
+    ],
+)
+def test_sub_envs_follow_the_single_env_with_rate_limits_and_overrides(kwargs):
+    venv = gym.make_vec("AtmoTether-v0", num_envs=2, **kwargs)
+    agent = LQRAgent(venv)
+    obs, _ = venv.reset(seed=5)
+    history, actions, lams = [obs], [], []
+    for k in range(60):
+        a = agent.predict(obs)[0] + np.float32(0.2 * (-1) ** k)  # steps larger than the slew limit
+        obs, _, terminated, truncated, infos = venv.step(a)
+        assert not (terminated.any() or truncated.any())
+        history.append(obs)
+        actions.append(a)
+        lams.append(infos["lambda_applied"])
+    for i in range(2):
+        env = gym.make("AtmoTether-v0", **kwargs)
+        single, single_lams = [env.reset(seed=5 + i)[0]], []
+        for a in actions:
+            obs, _, _, _, info = env.step(a[i])
+            single.append(obs)
+            single_lams.append(info["lambda_applied"])
+        assert np.array_equal(np.array(single), np.array(history)[:, i])
+        assert np.array_equal(single_lams, np.array(lams)[:, i])
+
+
+def test_reset_options_that_change_the_packed_parameters_size():
+    venv = AtmoTetherVectorEnv(num_envs=2)
+    obs, _ = venv.reset(seed=0, options={"plant_overrides": {"H": 10e3}})  # 16 fewer quadrature nodes
+    single, _ = gym.make("AtmoTether-v0").reset(seed=0, options={"plant_overrides": {"H": 10e3}})
+    assert np.array_equal(obs[0], single)
+
+
+def test_vector_infos_equal_the_single_env_s():
+    venv = AtmoTetherVectorEnv(num_envs=2)
+    env = gym.make("AtmoTether-v0")
+    _, infos = venv.reset(seed=3)
+    _, info = env.reset(seed=3)
+    for _ in range(3):
+        _, _, _, _, infos = venv.step(np.full((2, 1), 0.6, np.float32))
+        _, _, _, _, info = env.step(np.array([0.6], np.float32))
+    assert {k for k in infos if not k.startswith("_")} == set(info)
+    for key, value in info.items():
+        assert infos[key][0] == value, key
+
+
+def test_vector_env_step_before_reset_raises():
+    venv = gym.make_vec("AtmoTether-v0", num_envs=2)
+    with pytest.raises(ResetNeeded, match=r"call reset\(\) before step\(\)"):
+        venv.step(np.zeros((2, 1), np.float32))
+
+
+def test_sb3_step_before_reset_raises():
+    venv = AtmoTetherSB3VecEnv(2)
+    with pytest.raises(ResetNeeded, match=r"call reset\(\) before step\(\)"):
+        venv.step_async(np.zeros((2, 1), np.float32))
+    with pytest.raises(ResetNeeded, match=r"call reset\(\) before step\(\)"):
+        venv.step_wait()
+    venv.reset()
+    with pytest.raises(RuntimeError, match=r"step_wait\(\) without step_async"):
+        venv.step_wait()
+    venv.step(np.zeros((2, 1), np.float32))
+    with pytest.raises(RuntimeError, match=r"step_wait\(\) without step_async"):
+        venv.step_wait()  # the actions of the last step are not used twice
+
+
+@pytest.mark.parametrize("seed", ["3", "34", True, -1, 3.0, ["1", 2], [1, True], [1, -2], {"a": 1}])
+def test_vector_env_seeds_must_be_non_negative_integers(seed):
+    venv = AtmoTetherVectorEnv(num_envs=2)
+    with pytest.raises(ValueError, match=r"seed(\[\d\])? = .* must be an integer in \[0, inf\)"):
+        venv.reset(seed=seed)
+
+
+def test_a_one_character_string_is_not_a_list_of_one_seed():
+    with pytest.raises(ValueError, match=r"seed = '3' must be an integer in \[0, inf\)"):
+        AtmoTetherVectorEnv(num_envs=1).reset(seed="3")
+
+
+def test_vector_env_accepts_numpy_seeds_and_lists():
+    venv = AtmoTetherVectorEnv(num_envs=2)
+    a, _ = venv.reset(seed=np.int64(4))
+    b, _ = venv.reset(seed=[4, np.int64(5)])
+    assert np.array_equal(a, b)
+    with pytest.raises(ValueError, match="a list of 2 seeds, got 3"):
+        venv.reset(seed=[1, 2, 3])
+
+
+@pytest.mark.parametrize(
+    "actions", [np.array([["0.5"], ["0.5"]]), np.array([[True], [False]]), [{}, {}], "0.5", None, [[0.5], [0.1, 0.2]]]
+)
+def test_vector_actions_must_be_real_numbers(actions):
+    venv = AtmoTetherVectorEnv(num_envs=2)
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match=r"actions = .* is not an array of shape \(2, 1\) of real numbers"):
+        venv.step(actions)
+    sb3_env = AtmoTetherSB3VecEnv(2)
+    sb3_env.reset()
+    with pytest.raises(ValueError, match=r"actions = .* is not an array of shape \(2, 1\) of real numbers"):
+        sb3_env.step(actions)
+
+
+def test_vector_and_sb3_reset_options_are_checked():
+    with pytest.raises(ValueError, match=r"options = 'abc' \(str\) must be a dict of reset options or None"):
+        AtmoTetherVectorEnv(num_envs=2).reset(seed=0, options="abc")
+    with pytest.raises(ValueError, match=r"altitude_offset_km = '5' is not a number"):
+        AtmoTetherVectorEnv(num_envs=2).reset(seed=0, options={"altitude_offset_km": "5"})
+    sb3_env = AtmoTetherSB3VecEnv(2)
+    sb3_env.set_options({"plant_overrides": {"bulge_amplitude": 0.1}})
+    with pytest.raises(ValueError, match=r"would be ignored: each episode sets bulge_amplitude itself"):
+        sb3_env.reset()
+    with pytest.raises(ValueError, match=r"options = 0 \(int\) must be a dict"):
+        sb3_env.env_method("reset", options=0, indices=[0])

@@ -4,7 +4,8 @@ Layout:
 
 * :mod:`tether_env.physics`: parameters, the compiled equations of motion, integrators;
 * :mod:`tether_env.analysis`: equilibria, linearisation, modes, controllability, LQR, calibration;
-* :mod:`tether_env.envs`: the Gymnasium environment ``AtmoTether-v0``, registered on import.
+* :mod:`tether_env.envs`: the Gymnasium environment ``AtmoTether-v0``, registered on import, its vector
+  environments, and :mod:`tether_env.envs.observation`, the one definition of what agents see.
 """
 
 import gymnasium

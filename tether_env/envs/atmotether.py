@@ -14,35 +14,43 @@ composes it, it does not compute any).
 
 ## Action space
 
-``Box(-1, 1, (1,), float32)``: the commanded attachment point lambda. Values outside [-1, 1] are saturated
-like the paper's actuator; NaN or infinite actions raise ``ValueError``. With ``action_rate_limit_per_s``
-set, lambda moves towards the command at that rate at most (off by default).
+``Box(-1, 1, (1,), float32)``: the commanded attachment point lambda, a real number or an array of one.
+Values outside [-1, 1] are saturated like the paper's actuator; NaN or infinite actions, strings, bools,
+dicts and arrays of more than one value raise ``ValueError`` naming ``action``. With
+``action_rate_limit_per_s`` set, lambda moves towards the command at that rate at most (off by default;
+:func:`tether_env.envs.observation.slew_limit`).
 
 ## Observation space
 
 ``Box(float32)`` with 10 entries, each finite-bounded; state entries are the deviation from the
 equilibrium divided by a scale (the paper's normalised state, lengths / R_p, velocities / (R_p phidot),
-rates / phidot, rescaled to order one) and clipped to +/-10:
+rates / phidot, rescaled to order one) and clipped to +/-10. The layout, its names and scales are
+:mod:`tether_env.envs.observation` (``N_OBS``, ``OBSERVATION_SCALE``, ``STATE_BOUND``, ``SIN_PSI``,
+``COS_PSI``, ``PREVIOUS_LAMBDA``, ``state_deviation``):
 
-| idx | observation                              | scale (SI)       | bounds  |
-|-----|------------------------------------------|------------------|---------|
-| 0   | probe radius error R_p - R_eq            | 10 km            | +/-10   |
-| 1   | tether angle error theta_t - theta_t,eq  | 0.05 rad         | +/-10   |
-| 2   | probe attitude error theta_p - theta_p,eq | 0.3 rad         | +/-10   |
-| 3   | radial velocity Rdot_p                   | 50 m/s           | +/-10   |
-| 4   | orbital rate error phidot - phidot_eq    | 4e-6 rad/s       | +/-10   |
-| 5   | tether rate thetadot_t                   | 1e-4 rad/s       | +/-10   |
-| 6   | probe pitch rate thetadot_p              | 0.5 rad/s        | +/-10   |
-| 7   | sin(phi - phi_b), bulge phase            | -                | +/-1    |
-| 8   | cos(phi - phi_b), bulge phase            | -                | +/-1    |
-| 9   | lambda applied at the previous step      | -                | +/-1    |
+| idx | name                 | observation                               | scale (SI)  | bounds  |
+|-----|----------------------|-------------------------------------------|-------------|---------|
+| 0   | radius_error         | probe radius error R_p - R_eq             | 10 km       | +/-10   |
+| 1   | tether_angle_error   | tether angle error theta_t - theta_t,eq   | 0.05 rad    | +/-10   |
+| 2   | attitude_error       | probe attitude error theta_p - theta_p,eq | 0.3 rad     | +/-10   |
+| 3   | radial_velocity      | radial velocity Rdot_p                    | 50 m/s      | +/-10   |
+| 4   | orbital_rate_error   | orbital rate error phidot - phidot_eq     | 4e-6 rad/s  | +/-10   |
+| 5   | tether_rate          | tether rate thetadot_t                    | 1e-4 rad/s  | +/-10   |
+| 6   | pitch_rate           | probe pitch rate thetadot_p               | 0.5 rad/s   | +/-10   |
+| 7   | sin_bulge_phase      | sin(phi - phi_b), index ``SIN_PSI``       | -           | +/-1    |
+| 8   | cos_bulge_phase      | cos(phi - phi_b), index ``COS_PSI``       | -           | +/-1    |
+| 9   | previous_lambda      | lambda applied at the previous step,      | -           | +/-1    |
+|     |                      | index ``PREVIOUS_LAMBDA``                 |             |         |
 
 ## Rewards
 
 Each step: ``exp(-(dh / 1 km)^2 / 2) - 0.1 (lambda - lambda_eq)^2``, altitude first (as the paper's Q,
 which weights the normalised radius 1e8 times more than anything else) with a small cost on the control.
-It lies in [-0.225, 1], so surviving longer never costs, and a controller with smaller altitude errors and
-less control effort earns more: the evaluation's altitude metrics and the return rank alike.
+It lies in ``[-0.1 (1 + |lambda_eq|)^2, 1]``, the environment's ``reward_range``: [-0.225, 1] at the default
+``lambda_eq = 0.5``, [-0.361, 1] at 0.9 (the altitude term is in [0, 1], and lambda can be as far as
+``1 + |lambda_eq|`` from lambda_eq). Near the equilibrium each step earns almost 1, so a controller with
+smaller altitude errors and less control effort earns more: the evaluation's altitude metrics and the
+return rank alike.
 
 ## Starting state
 
@@ -64,6 +72,10 @@ Terminated (``info["termination"]`` names the reason): ``"altitude_error"`` when
 ``episode_duration_s``: by default 1500 s of recovery plus one orbital period ``2 pi / phidot_eq``
 (6609 s at 300 km), 8109 s or 16,218 steps in all.
 
+Gymnasium's call order is enforced, wrapped or not: ``step`` before the first ``reset``, or after an
+episode has terminated or been truncated, raises ``gymnasium.error.ResetNeeded`` (so does ``render`` before
+the first ``reset``).
+
 ## Timing: why 0.5 s and 5 substeps, and why a whole orbit
 
 The plate mode has a 2.8 s period (2.2 rad/s): a 0.5 s control period gives 5.6 samples per period, enough
@@ -80,28 +92,32 @@ windows (``episode_duration_s``) and are evaluated on the whole orbit.
 ## Arguments
 
 ``gym.make("AtmoTether-v0", **kwargs)``; every keyword is validated (unknown keys and bad values raise an
-error naming them):
+error naming them; numbers must be real numbers, int, float or numpy scalars: a string or a bool is refused,
+not converted):
 
 | keyword                         | default | meaning                                                       |
 |---------------------------------|---------|---------------------------------------------------------------|
 | render_mode                     | None    | "human" or "rgb_array"                                        |
 | scenario                        | None    | "paper-fig10" (+10 km, no bulge), "paper-fig11" (+10 km, 25%) |
 | tether_length_km                | 300     | tether length, [250, 340] (see below)                         |
-| lambda_eq                       | 0.5     | equilibrium attachment point, (-1, 1)                         |
+| lambda_eq                       | 0.5     | equilibrium attachment point, (-1, 1); sets ``reward_range``  |
 | bulge_amplitude                 | 0.25    | diurnal bulge eps, [0, 0.9]                                   |
 | bulge_apex_longitude_rad        | None    | fixed apex longitude; None: random each reset                 |
 | altitude_offset_km              | 10      | initial offsets drawn in +/- this, [0, 30]                    |
 | attitude_perturbation_rad       | 0.01    | initial theta_t, theta_p perturbations, [0, 0.2]              |
 | pitch_rate_perturbation_rad_s   | 0.01    | initial thetadot_p perturbation, [0, 0.5]                     |
 | control_period_s                | 0.5     | time per step, (0, 5]                                         |
-| substeps                        | 5       | RK4 substeps per step, [1, 1000]                              |
+| substeps                        | 5       | RK4 substeps per step, an integer in [1, 1000]                |
 | episode_duration_s              | None    | time limit, > control period; None: 1500 s + one orbit        |
 | thrust_law                      | None    | "bulge_tracking" (default) or "held" (the paper scenarios'    |
 |                                 |         | default): see ``tether_env.physics.params.ModelOptions``      |
 | max_altitude_error_km           | 40      | termination bound, (0, 60]                                    |
 | action_rate_limit_per_s         | None    | lambda slew limit, > 0                                        |
 | plant_overrides                 | None    | model fields that differ in the simulated plant only, e.g.    |
-|                                 |         | {"r_cp": 4.0, "I_p": 420.0, "density_scale": 1.3}             |
+|                                 |         | {"r_cp": 4.0, "I_p": 420.0, "density_scale": 1.3}; not        |
+|                                 |         | bulge_amplitude, bulge_apex_longitude_rad (the keywords and   |
+|                                 |         | reset options of those names set them) or thrust_law (the     |
+|                                 |         | keyword): those raise ``ValueError`` saying so                |
 
 **Why the tether length is limited to [250, 340] km.** The reference controller is a linearised design
 (``agents.lqr``) and the range is where it is shown to hold: its success rate on the nominal suite over
@@ -118,50 +134,112 @@ so it cannot be combined with the keywords that set those.
 
 ## Reset options
 
-``reset(seed=..., options={...})`` accepts ``altitude_offset_km`` (an exact offset), ``bulge_amplitude``,
-``bulge_apex_longitude_rad`` and ``plant_overrides``, each for that episode only; the evaluation harness uses
-them to pair episodes across agents.
+``reset(seed=..., options={...})``: ``seed`` is an integer >= 0 or None (a string, a bool, a float or a
+negative number raises ``ValueError``); ``options`` a dict or None, with the keys ``altitude_offset_km``
+(an exact offset, [-30, 30]), ``bulge_amplitude`` ([0, 0.9]), ``bulge_apex_longitude_rad`` (finite) and
+``plant_overrides`` (as the keyword, merged over it), each for that episode only; the evaluation harness
+uses them to pair episodes across agents.
 
 ## Info
 
-``time_s``, ``altitude_km``, ``altitude_error_km``, ``lambda_applied``, ``tension_N``, ``theta_t_rad``,
-``theta_p_rad``, ``dynamic_pressure_Pa``, ``bulge_amplitude``, and ``termination`` when the episode
-terminated.
+| key                   | unit | meaning                                                            |
+|-----------------------|------|--------------------------------------------------------------------|
+| time_s                | s    | time since the reset                                               |
+| altitude_km           | km   | probe altitude above the planet's radius                           |
+| altitude_error_km     | km   | dh, the probe radius minus the equilibrium's                       |
+| lambda_applied        | -    | lambda applied over the last step (saturated, slew-limited);       |
+|                       |      | lambda_eq after a reset                                            |
+| tension_N             | N    | tether tension at the probe (> 0: taut)                            |
+| theta_t_rad           | rad  | tether angle                                                       |
+| theta_p_rad           | rad  | probe attitude                                                     |
+| dynamic_pressure_Pa   | Pa   | dynamic pressure at the probe                                      |
+| bulge_amplitude       | -    | the episode's bulge eps                                            |
+| termination           | -    | only when terminated: the reason (see Episode end)                 |
+
+The Gymnasium vector environment reports the same quantities as arrays (one builder for both,
+:meth:`AtmoTetherTask.info`); the SB3 VecEnv reports ``altitude_error_km`` and ``lambda_applied``.
+
+## Rendering
+
+``render()`` draws the system and a trace of the altitude error over the last ``RENDER_HISTORY_STEPS``
+steps (20,000: a whole default episode at the default period), so memory stays flat however long the
+episode.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
+from collections import deque
 from dataclasses import dataclass, fields
+from types import MappingProxyType
 from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 from numpy.typing import NDArray
 
 from tether_env.analysis.equilibrium import Equilibrium, EquilibriumError, equilibrium_at, trim_attitude
 from tether_env.envs import kernels
+from tether_env.envs.observation import (
+    N_OBS,
+    OBSERVATION_SCALE,
+    PREVIOUS_LAMBDA,
+    STATE_BOUND,
+    action_space,
+    observation_space,
+    slew_limit,
+    slew_limited,
+    state_deviation,
+)
+from tether_env.envs.validation import check_options, check_seed, validated_action
 from tether_env.physics import core
 from tether_env.physics.model import pack_params, packed_point_positions, with_bulge
 from tether_env.physics.params import THRUST_LAWS, TetherModel, check_range
-from tether_env.physics.state import LAMBDA, N_LINEAR_STATE, N_STATE, THETA_P, THETA_P_DOT, THETA_T, R
+from tether_env.physics.state import LAMBDA, N_STATE, THETA_P, THETA_P_DOT, THETA_T, R
 
-SCENARIOS = {
-    "paper-fig10": {"altitude_offset_km": 10.0, "bulge_amplitude": 0.0},
-    "paper-fig11": {"altitude_offset_km": 10.0, "bulge_amplitude": 0.25},
-}
+__all__ = [
+    "N_OBS",
+    "OBSERVATION_SCALE",
+    "PREVIOUS_LAMBDA",
+    "RECOVERY_S",
+    "RENDER_HISTORY_STEPS",
+    "SCENARIOS",
+    "TETHER_LENGTH_RANGE_KM",
+    "AtmoTetherConfig",
+    "AtmoTetherEnv",
+    "AtmoTetherTask",
+    "EpisodeStart",
+    "orbit_period_s",
+    "slew_limited",
+    "state_deviation",
+    "validated_action",
+]
 
-#: Scales (SI) that bring the 7 state deviations to order one; see the observation table.
-OBSERVATION_SCALE = np.array([10e3, 0.05, 0.3, 50.0, 4e-6, 1e-4, 0.5])
-N_OBS = N_LINEAR_STATE + 3
-PREVIOUS_LAMBDA = N_OBS - 1  # observation index of the lambda applied at the previous step
+SCENARIOS = MappingProxyType(
+    {
+        "paper-fig10": MappingProxyType({"altitude_offset_km": 10.0, "bulge_amplitude": 0.0}),
+        "paper-fig11": MappingProxyType({"altitude_offset_km": 10.0, "bulge_amplitude": 0.25}),
+    }
+)
 
 #: Tether lengths the environment accepts, km (see the docstring: where the reference design holds).
 TETHER_LENGTH_RANGE_KM = (250.0, 340.0)
 
+#: Steps of altitude error that ``render()`` traces (the last ones): a whole default episode at 0.5 s.
+RENDER_HISTORY_STEPS = 20_000
+
 _RESET_OPTIONS = ("altitude_offset_km", "bulge_amplitude", "bulge_apex_longitude_rad", "plant_overrides")
+
+#: Model fields that each episode sets itself, so a plant override of them would be ignored: what sets each.
+_EPISODE_FIELDS = MappingProxyType(
+    {
+        "bulge_amplitude": "the bulge_amplitude keyword or reset option",
+        "bulge_apex_longitude_rad": "the bulge_apex_longitude_rad keyword or reset option",
+        "thrust_law": "the thrust_law keyword",
+    }
+)
 
 
 @dataclass(frozen=True)
@@ -186,7 +264,7 @@ class AtmoTetherConfig:
 
     def __post_init__(self) -> None:
         if self.scenario is not None:
-            if self.scenario not in SCENARIOS:
+            if not isinstance(self.scenario, str) or self.scenario not in SCENARIOS:
                 raise ValueError(f"scenario = {self.scenario!r} is not one of {sorted(SCENARIOS)} or None")
             fixed = (
                 "bulge_amplitude",
@@ -216,13 +294,13 @@ class AtmoTetherConfig:
         check_range("substeps", self.substeps, 1, 1000)
         if self.episode_duration_s is not None:
             check_range("episode_duration_s", self.episode_duration_s, self.control_period_s, 1e6, low_open=True)
-        if self.thrust_law is not None and self.thrust_law not in THRUST_LAWS:
+        if self.thrust_law is not None and (not isinstance(self.thrust_law, str) or self.thrust_law not in THRUST_LAWS):
             raise ValueError(f"thrust_law = {self.thrust_law!r} is not one of {THRUST_LAWS} or None")
         check_range("max_altitude_error_km", self.max_altitude_error_km, 0.0, 60.0, low_open=True)
         if self.action_rate_limit_per_s is not None:
             check_range("action_rate_limit_per_s", self.action_rate_limit_per_s, 0.0, low_open=True)
         if self.plant_overrides is not None:
-            _check_overrides(self.plant_overrides)
+            _check_overrides(self.plant_overrides, "plant_overrides")
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> AtmoTetherConfig:
@@ -243,14 +321,18 @@ class AtmoTetherConfig:
         return _DEFAULTS[name]
 
 
-_DEFAULTS = {
-    "bulge_amplitude": 0.25,
-    "altitude_offset_km": 10.0,
-    "attitude_perturbation_rad": 0.01,
-    "pitch_rate_perturbation_rad_s": 0.01,
-    "thrust_law": "bulge_tracking",
-}
-_SCENARIO_DEFAULTS = {"attitude_perturbation_rad": 0.0, "pitch_rate_perturbation_rad_s": 0.0, "thrust_law": "held"}
+_DEFAULTS = MappingProxyType(
+    {
+        "bulge_amplitude": 0.25,
+        "altitude_offset_km": 10.0,
+        "attitude_perturbation_rad": 0.01,
+        "pitch_rate_perturbation_rad_s": 0.01,
+        "thrust_law": "bulge_tracking",
+    }
+)
+_SCENARIO_DEFAULTS = MappingProxyType(
+    {"attitude_perturbation_rad": 0.0, "pitch_rate_perturbation_rad_s": 0.0, "thrust_law": "held"}
+)
 
 #: Time an episode allows for the recovery from its initial offset before the whole orbit it then holds:
 #: three times the 500 s the reference LQR needs to settle a +10 km offset.
@@ -262,16 +344,39 @@ def orbit_period_s(equilibrium: Equilibrium) -> float:
     return 2.0 * math.pi / equilibrium.orbital_rate
 
 
-def _check_overrides(overrides: Any) -> None:
+def _check_overrides(overrides: Any, name: str) -> None:
+    """``ValueError`` unless ``overrides`` is a dict of model parameters that the plant can differ in."""
     if not isinstance(overrides, dict):
-        raise ValueError(f"plant_overrides = {overrides!r} must be a dict of model parameters")
+        raise ValueError(f"{name} = {overrides!r} must be a dict of model parameters")
+    for key in overrides:
+        if not isinstance(key, str):
+            raise ValueError(f"{name} key {key!r} must be a model parameter's name (a str)")
+        if key in _EPISODE_FIELDS:
+            raise ValueError(
+                f"{name}[{key!r}] = {overrides[key]!r} would be ignored: each episode sets {key} itself; "
+                f"use {_EPISODE_FIELDS[key]} instead"
+            )
     TetherModel().replace(**overrides)  # raises naming an unknown key or a bad value
+
+
+@dataclass(frozen=True, eq=False)
+class EpisodeStart:
+    """The first state of an episode, as :meth:`AtmoTetherTask.start` draws it (new arrays, the caller's)."""
+
+    x: NDArray[np.float64]  #: state (8,)
+    u: NDArray[np.float64]  #: inputs ``[lambda_eq, T_x, T_y]`` (3,)
+    p: NDArray[np.float64]  #: packed plant parameters, with the episode's bulge
+    observation: NDArray[np.float32]  #: (N_OBS,)
+    tension_N: float
+    dynamic_pressure_Pa: float
+    bulge_amplitude: float
 
 
 class AtmoTetherTask:
     """What an AtmoTether-v0 episode is, shared by the single environment and the vector environments:
-    the configuration, the model and its equilibrium, the spaces, how an episode starts and what ``info``
-    reports. The step itself is :mod:`tether_env.envs.kernels`.
+    the configuration, the model and its equilibrium, the spaces, how an episode starts (:meth:`start`), how
+    a command becomes the applied lambda (:meth:`applied_lambda`) and what ``info`` reports (:meth:`info`).
+    The step itself is :mod:`tether_env.envs.kernels`.
     """
 
     def __init__(self, config: AtmoTetherConfig) -> None:
@@ -289,22 +394,30 @@ class AtmoTetherTask:
         self.max_error_m = 1e3 * config.max_altitude_error_km
         self.x_eq = self.equilibrium.x.copy()
         self.lam_eq = float(self.equilibrium.lam)
+        self._r_eq = float(self.x_eq[R])
+        self._r_planet = float(self.model.mars.R_planet)
+        rate = config.action_rate_limit_per_s
+        #: Largest change of lambda per step (None: no slew limit).
+        self.max_step: float | None = None if rate is None else float(rate) * self.control_period_s
+        #: Bounds of the reward per step: the altitude term is in [0, 1], |lambda - lambda_eq| <= 1 + |lambda_eq|.
+        self.reward_range = (-kernels.LAMBDA_COST * (1.0 + abs(self.lam_eq)) ** 2, 1.0)
         self._plant_params = pack_params(self.model)
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        high = np.concatenate([np.full(N_LINEAR_STATE, kernels.STATE_BOUND), np.ones(3)]).astype(np.float32)
-        self.observation_space = spaces.Box(-high, high, dtype=np.float32)
+        self.action_space = action_space()
+        self.observation_space = observation_space()
 
     def inputs(self, lam: float) -> NDArray[np.float64]:
         """``[lambda, T_x, T_y]`` with the thrust held at the equilibrium's."""
         return np.array([lam, self.equilibrium.u[1], self.equilibrium.u[2]])
 
-    def start(self, rng: np.random.Generator, options: dict[str, Any] | None) -> tuple[NDArray, NDArray, float]:
-        """An episode's initial state (8,), packed plant parameters and bulge amplitude, drawn from ``rng``
-        (see the module docstring's starting state; ``options`` are the reset options)."""
-        options = dict(options or {})
-        unknown = sorted(set(options) - set(_RESET_OPTIONS))
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {unknown}; known: {list(_RESET_OPTIONS)}")
+    def applied_lambda(self, command: float | NDArray, previous: float | NDArray) -> float | NDArray:
+        """The lambda applied for a saturated ``command`` after ``previous``: slew-limited if the task has
+        ``action_rate_limit_per_s`` (scalars for one environment, arrays for a batch)."""
+        return command if self.max_step is None else slew_limit(command, previous, self.max_step)
+
+    def start(self, rng: np.random.Generator, options: Any = None) -> EpisodeStart:
+        """An episode's first state, drawn from ``rng`` (see the module docstring's starting state;
+        ``options`` are the reset options, validated here): the one reset of every environment."""
+        options = check_options(options, _RESET_OPTIONS)
         c, eq = self.config, self.equilibrium
         scenario = c.scenario is not None
 
@@ -329,11 +442,12 @@ class AtmoTetherTask:
             apex = options["bulge_apex_longitude_rad"]
             check_range("bulge_apex_longitude_rad", apex)
         if "plant_overrides" in options:
-            _check_overrides(options["plant_overrides"])
+            _check_overrides(options["plant_overrides"], "options['plant_overrides']")
             overrides = {**overrides, **options["plant_overrides"]}
 
         plant = self._plant_params if not overrides else pack_params(self.model.replace(**overrides))
         p = with_bulge(plant, float(amplitude), float(apex))
+        u = self.inputs(eq.lam)
         x = eq.x.copy()
         x[R] += 1e3 * float(offset)
         if not scenario:
@@ -342,55 +456,48 @@ class AtmoTetherTask:
             # High above the equilibrium, in the bulge's thin side, the air may be too thin for any pitch
             # balance: the plate then starts at the equilibrium attitude, as in the paper's scenarios.
             with contextlib.suppress(EquilibriumError):
-                x[THETA_P] = trim_attitude(x, self.inputs(eq.lam), p)
+                x[THETA_P] = trim_attitude(x, u, p)
         x[THETA_T] += d_tt
         x[THETA_P] += d_tp
         x[THETA_P_DOT] += d_rate
-        return x, p, float(amplitude)
+        u[LAMBDA] = self.lam_eq
+        tension = float(core.derivatives(x, u, p, np.empty(N_STATE)))
+        obs = np.zeros(N_OBS, dtype=np.float32)
+        kernels.observe(x, self.lam_eq, p, self.x_eq, OBSERVATION_SCALE, STATE_BOUND, obs)
+        q = float(core.dynamic_pressure(x, p))
+        return EpisodeStart(x, u, p, obs, tension, q, float(amplitude))
+
+    def altitude_error_km(self, x: NDArray[np.float64]) -> float | NDArray[np.float64]:
+        """dh, km, for a state (8,) or states (N, 8)."""
+        return (x.T[R] - self._r_eq) / 1e3
 
     def info(
-        self, x: NDArray, lam: float, tension: float, steps: int, q: float, bulge_amplitude: float
+        self,
+        x: NDArray,
+        lam: float | NDArray,
+        tension: float | NDArray,
+        steps: int | NDArray,
+        q: float | NDArray,
+        bulge_amplitude: float | NDArray,
     ) -> dict[str, Any]:
-        """The physical quantities of ``info`` (see the module docstring); ``q`` is the dynamic pressure."""
-        return {
+        """The quantities of ``info`` (the module docstring's table) for one environment (``x`` (8,), the
+        rest scalars) or a batch (``x`` (N, 8), the rest (N,)); ``q`` is the dynamic pressure. The values are
+        new objects: later steps do not change them."""
+        xt = x.T
+        info = {
             "time_s": steps * self.control_period_s,
-            "altitude_km": (x[R] - self.model.mars.R_planet) / 1e3,
-            "altitude_error_km": (x[R] - self.x_eq[R]) / 1e3,
+            "altitude_km": (xt[R] - self._r_planet) / 1e3,
+            "altitude_error_km": self.altitude_error_km(x),
             "lambda_applied": lam,
             "tension_N": tension,
-            "theta_t_rad": float(x[THETA_T]),
-            "theta_p_rad": float(x[THETA_P]),
+            "theta_t_rad": xt[THETA_T],
+            "theta_p_rad": xt[THETA_P],
             "dynamic_pressure_Pa": q,
             "bulge_amplitude": bulge_amplitude,
         }
-
-
-def state_deviation(obs: NDArray) -> NDArray[np.float64]:
-    """The SI state deviation (..., 7) that observations (..., 10) encode (exact inside the clip bounds)."""
-    return np.asarray(obs, dtype=np.float64)[..., :N_LINEAR_STATE] * OBSERVATION_SCALE
-
-
-def slew_limited(command: NDArray, observation: NDArray, max_step: float) -> NDArray[np.float32]:
-    """Commands (..., 1) moved at most ``max_step`` from the lambda the observations (..., 10) report as
-    applied at the previous step, then saturated to [-1, 1]: the actuator model of the agents that limit
-    their own slew rate (a stateless policy can, since the previous lambda is observed)."""
-    previous = np.asarray(observation, dtype=np.float64)[..., PREVIOUS_LAMBDA : PREVIOUS_LAMBDA + 1]
-    lam = np.clip(np.asarray(command, dtype=np.float64), previous - max_step, previous + max_step)
-    return np.clip(lam, -1.0, 1.0).astype(np.float32)
-
-
-def validated_action(action: Any) -> float:
-    """The commanded lambda of ``action`` (one value), saturated to [-1, 1]; ``ValueError`` if not finite."""
-    if isinstance(action, np.ndarray) and action.shape == (1,):
-        value = float(action[0])  # the common case, without a copy
-    else:
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != (1,):
-            raise ValueError(f"action must hold one value (lambda), got shape {np.shape(action)}")
-        value = float(a[0])
-    if not math.isfinite(value):
-        raise ValueError(f"action = {value!r} must be finite (a commanded lambda in [-1, 1])")
-    return min(max(value, -1.0), 1.0)
+        if x.ndim > 1:  # a batch: its columns are views of arrays that the next step changes
+            return {key: np.array(value) for key, value in info.items()}
+        return info
 
 
 class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
@@ -411,6 +518,7 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.max_steps = self.task.max_steps
         self.action_space = self.task.action_space
         self.observation_space = self.task.observation_space
+        self.reward_range = self.task.reward_range
 
         self._x = self.equilibrium.x.copy()
         self._u = self.task.inputs(self.equilibrium.lam)
@@ -421,7 +529,9 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._tension = 0.0
         self._q = 0.0
         self._steps = 0
-        self._history: list[tuple[float, float]] = []
+        #: Why ``step`` needs a ``reset`` first, or None while an episode runs.
+        self._reset_needed: str | None = "reset() has not been called yet"
+        self._history: deque[tuple[float, float]] = deque(maxlen=RENDER_HISTORY_STEPS)
         self._renderer = None
 
     state_deviation = staticmethod(state_deviation)
@@ -429,27 +539,26 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     # ------------------------------------------------------------------ Gymnasium API
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
-        self._x, self._p, self._bulge_amplitude = self.task.start(self.np_random, options)
-        self._u[LAMBDA] = self.task.lam_eq
+        super().reset(seed=None if seed is None else check_seed(seed))
+        self._reset_needed = "the last reset() raised an error"
+        start = self.task.start(self.np_random, options)
+        self._x, self._u, self._p, self._obs = start.x, start.u, start.p, start.observation
+        self._tension, self._q = start.tension_N, start.dynamic_pressure_Pa
+        self._bulge_amplitude = start.bulge_amplitude
         self._steps = 0
-        self._tension = float(core.derivatives(self._x, self._u, self._p, self._work[0]))
-        self._q = float(core.dynamic_pressure(self._x, self._p))
-        kernels.observe(self._x, self.task.lam_eq, self._p, self.task.x_eq, OBSERVATION_SCALE, self._obs)
-        self._history = [(0.0, self._altitude_error_km())]
+        self._reset_needed = None
+        info = self._info()
+        self._history.clear()
+        self._history.append((info["time_s"], info["altitude_error_km"]))
         if self.render_mode == "human":
             self.render()
-        return self._obs.copy(), self._info()
+        return self._obs.copy(), info
 
     def step(self, action: NDArray) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
-        lam = validated_action(action)
-        rate = self.config.action_rate_limit_per_s
-        if rate is not None:
-            step = rate * self.control_period_s
-            previous = self._u[LAMBDA]
-            lam = min(max(lam, previous - step), previous + step)
-        self._u[LAMBDA] = lam
+        if self._reset_needed is not None:
+            raise ResetNeeded(f"AtmoTether-v0: {self._reset_needed}; call reset() before step()")
         t = self.task
+        self._u[LAMBDA] = t.applied_lambda(validated_action(action), self._u[LAMBDA])
         tension, reward, code, q = kernels.step_single(
             self._x,
             self._u,
@@ -459,6 +568,7 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             self._work,
             t.x_eq,
             OBSERVATION_SCALE,
+            STATE_BOUND,
             t.lam_eq,
             t.max_error_m,
             self._obs,
@@ -466,12 +576,15 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._tension = float(tension)
         self._q = float(q)
         self._steps += 1
-        self._history.append((self._steps * self.control_period_s, self._altitude_error_km()))
         terminated = code != kernels.RUNNING
         truncated = not terminated and self._steps >= self.max_steps
         info = self._info()
+        self._history.append((info["time_s"], info["altitude_error_km"]))
         if terminated:
             info["termination"] = kernels.REASONS[code]
+            self._reset_needed = f"the episode has terminated ({info['termination']})"
+        elif truncated:
+            self._reset_needed = f"the episode has been truncated at its time limit ({t.episode_duration_s:g} s)"
         if self.render_mode == "human":
             self.render()
         return self._obs.copy(), float(reward), terminated, truncated, info
@@ -480,6 +593,8 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
+        if not self._history:
+            raise ResetNeeded("AtmoTether-v0: call reset() before render()")
         if self._renderer is None:
             from tether_env.envs.rendering import TetherRenderer
 
@@ -494,27 +609,23 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     # ------------------------------------------------------------------ internals
 
-    def _altitude_error_km(self) -> float:
-        return (self._x[R] - self.equilibrium.x[R]) / 1e3
-
     def _info(self) -> dict[str, Any]:
-        return self.task.info(
-            self._x, float(self._u[LAMBDA]), self._tension, self._steps, self._q, self._bulge_amplitude
-        )
+        return self.task.info(self._x, self._u[LAMBDA], self._tension, self._steps, self._q, self._bulge_amplitude)
 
     def _render_view(self) -> dict[str, Any]:
-        pos, _ = packed_point_positions(self._x, float(self._u[LAMBDA]), self._p)
+        info = self._info()
+        pos, _ = packed_point_positions(self._x, float(info["lambda_applied"]), self._p)
         return {
             "positions_m": pos,
-            "theta_p": float(self._x[THETA_P]),
+            "theta_p": float(info["theta_p_rad"]),
             "R_planet_m": self.model.mars.R_planet,
             "H_m": self.model.mars.H,
             "r_ref_m": self.model.mars.r_ref,
-            "history": list(self._history),
-            "time_s": self._steps * self.control_period_s,
-            "lambda": float(self._u[LAMBDA]),
-            "tension_N": self._tension,
-            "altitude_error_km": self._altitude_error_km(),
+            "history": np.array(self._history),
+            "time_s": info["time_s"],
+            "lambda": float(info["lambda_applied"]),
+            "tension_N": info["tension_N"],
+            "altitude_error_km": info["altitude_error_km"],
             "max_altitude_error_km": self.config.max_altitude_error_km,
         }
 

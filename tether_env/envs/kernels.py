@@ -1,9 +1,10 @@
 """The task's step in compiled form: integrate, observe, reward, terminate, for one environment or a batch.
 
-One function, :func:`step_single`, defines the observation, the reward and the termination test of
-AtmoTether-v0 (the formulas are documented in :mod:`tether_env.envs.atmotether`); the single environment,
-the Gymnasium vector environment and the Stable-Baselines3 VecEnv all call it, so they cannot drift apart.
-The physics is :func:`tether_env.physics.core.rk4_inplace`.
+One function, :func:`step_single`, computes the observation, the reward and the termination test of
+AtmoTether-v0 (the formulas are documented in :mod:`tether_env.envs.atmotether`, the observation's layout is
+:mod:`tether_env.envs.observation`); the single environment, the Gymnasium vector environment and the
+Stable-Baselines3 VecEnv all call it, so they cannot drift apart. The physics is
+:func:`tether_env.physics.core.rk4_inplace`.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import math
 
 from numba import njit, prange
 
+from tether_env.envs.observation import COS_PSI, PREVIOUS_LAMBDA, SIN_PSI
 from tether_env.physics import core
 from tether_env.physics.state import LAMBDA, N_LINEAR_STATE, PHI, THETA_P, R
 
@@ -21,19 +23,20 @@ REASONS = ("", "non_finite", "altitude_error", "slack_tether", "flipped_probe")
 
 ALTITUDE_SCALE_M = 1e3  # the reward's altitude scale
 LAMBDA_COST = 0.1  # the reward's weight on (lambda - lambda_eq)^2
-STATE_BOUND = 10.0  # observation clip for the state entries
 
 
 @njit(cache=True)
-def observe(x, lam, p, x_eq, obs_scale, obs):
-    """Fill ``obs`` (10,) float32 for state ``x`` and the lambda just applied."""
+def observe(x, lam, p, x_eq, obs_scale, state_bound, obs):
+    """Fill ``obs`` (10,) float32 for state ``x`` and the lambda just applied: the layout of
+    :mod:`tether_env.envs.observation`, whose ``OBSERVATION_SCALE`` and ``STATE_BOUND`` are passed in (not
+    compiled in, so that numba's cache cannot keep stale values)."""
     for i in range(N_LINEAR_STATE):
         v = (x[i] - x_eq[i]) / obs_scale[i]
-        obs[i] = min(max(v, -STATE_BOUND), STATE_BOUND) if math.isfinite(v) else STATE_BOUND
+        obs[i] = min(max(v, -state_bound), state_bound) if math.isfinite(v) else state_bound
     phase = x[PHI] - p[core.P_BULGE_PHI]
-    obs[N_LINEAR_STATE] = math.sin(phase) if math.isfinite(phase) else 0.0
-    obs[N_LINEAR_STATE + 1] = math.cos(phase) if math.isfinite(phase) else 1.0
-    obs[N_LINEAR_STATE + 2] = lam
+    obs[SIN_PSI] = math.sin(phase) if math.isfinite(phase) else 0.0
+    obs[COS_PSI] = math.cos(phase) if math.isfinite(phase) else 1.0
+    obs[PREVIOUS_LAMBDA] = lam
 
 
 @njit(cache=True)
@@ -61,21 +64,25 @@ def reward(x, lam, x_eq, lam_eq):
 
 
 @njit(cache=True)
-def step_single(x, u, p, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, obs):
+def step_single(x, u, p, dt, n_sub, work, x_eq, obs_scale, state_bound, lam_eq, max_error_m, obs):
     """Advance one environment by one control period in place.
 
     Returns (tension N, reward, reason code, dynamic pressure Pa).
     """
     tension = core.rk4_inplace(x, u, p, dt, n_sub, work)
-    observe(x, u[LAMBDA], p, x_eq, obs_scale, obs)
+    observe(x, u[LAMBDA], p, x_eq, obs_scale, state_bound, obs)
     code = _termination(x, tension, x_eq, max_error_m)
     q = core.dynamic_pressure(x, p) if code != NON_FINITE else math.nan
     return tension, reward(x, u[LAMBDA], x_eq, lam_eq), code, q
 
 
 @njit(cache=True)
-def _step_row(i, X, U, P, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, OBS, tension, rewards, reasons, q):
-    t, r, c, qi = step_single(X[i], U[i], P[i], dt, n_sub, work[i], x_eq, obs_scale, lam_eq, max_error_m, OBS[i])
+def _step_row(
+    i, X, U, P, dt, n_sub, work, x_eq, obs_scale, state_bound, lam_eq, max_error_m, OBS, tension, rewards, reasons, q
+):
+    t, r, c, qi = step_single(
+        X[i], U[i], P[i], dt, n_sub, work[i], x_eq, obs_scale, state_bound, lam_eq, max_error_m, OBS[i]
+    )
     tension[i] = t
     rewards[i] = r
     reasons[i] = c
@@ -84,23 +91,87 @@ def _step_row(i, X, U, P, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m,
 
 @njit(cache=True, parallel=True)
 def step_batch(
-    active, X, U, P, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, OBS, tension, rewards, reasons, q
+    active,
+    X,
+    U,
+    P,
+    dt,
+    n_sub,
+    work,
+    x_eq,
+    obs_scale,
+    state_bound,
+    lam_eq,
+    max_error_m,
+    OBS,
+    tension,
+    rewards,
+    reasons,
+    q,
 ):
     """:func:`step_single` for the rows of a batch where ``active`` is true, rows in parallel."""
     for i in prange(X.shape[0]):
         if active[i]:
             _step_row(
-                i, X, U, P, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, OBS, tension, rewards, reasons, q
+                i,
+                X,
+                U,
+                P,
+                dt,
+                n_sub,
+                work,
+                x_eq,
+                obs_scale,
+                state_bound,
+                lam_eq,
+                max_error_m,
+                OBS,
+                tension,
+                rewards,
+                reasons,
+                q,
             )
 
 
 @njit(cache=True)
 def step_batch_serial(
-    active, X, U, P, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, OBS, tension, rewards, reasons, q
+    active,
+    X,
+    U,
+    P,
+    dt,
+    n_sub,
+    work,
+    x_eq,
+    obs_scale,
+    state_bound,
+    lam_eq,
+    max_error_m,
+    OBS,
+    tension,
+    rewards,
+    reasons,
+    q,
 ):
     """:func:`step_batch` on one thread, for small batches where starting threads costs more than it saves."""
     for i in range(X.shape[0]):
         if active[i]:
             _step_row(
-                i, X, U, P, dt, n_sub, work, x_eq, obs_scale, lam_eq, max_error_m, OBS, tension, rewards, reasons, q
+                i,
+                X,
+                U,
+                P,
+                dt,
+                n_sub,
+                work,
+                x_eq,
+                obs_scale,
+                state_bound,
+                lam_eq,
+                max_error_m,
+                OBS,
+                tension,
+                rewards,
+                reasons,
+                q,
             )

@@ -98,7 +98,8 @@ class TetherRenderer:
         )
         hist = np.asarray(view["history"])
         self.trace_line.set_data(hist[:, 0], hist[:, 1])
-        self.trace_ax.set_xlim(0.0, max(hist[-1, 0], 10.0))
+        # The history holds the episode's last steps (a ring buffer): the trace starts at its first point.
+        self.trace_ax.set_xlim(hist[0, 0], max(hist[-1, 0], hist[0, 0] + 10.0))
         span = max(2.0, float(np.max(np.abs(hist[:, 1]))) * 1.1)
         self.trace_ax.set_ylim(-span, span)
         self.canvas.draw()

@@ -14,6 +14,8 @@ The environments share one task, so SB3's per-environment calls work on views of
 ``(observation, info)``; ``get_attr`` and ``set_attr`` read and set an attribute of the chosen environments
 only (an attribute the whole batch shares, such as ``task``, can only be set for all of them at once).
 ``seed`` takes an integer >= 0 or None; anything else (a string, a bool, a float) is a ``ValueError``.
+``step_async``/``step_wait`` before the first ``reset`` raise ``gymnasium.error.ResetNeeded``; actions and
+options are checked as in the other environments (:mod:`tether_env.envs.validation`).
 """
 
 from __future__ import annotations
@@ -22,13 +24,17 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from gymnasium.error import ResetNeeded
 from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import VecEnv
 
 from tether_env.envs import kernels
 from tether_env.envs.atmotether import AtmoTetherConfig, AtmoTetherTask
+from tether_env.envs.validation import check_seed
 from tether_env.envs.vector import TetherBatch
-from tether_env.physics.state import LAMBDA, R
+from tether_env.physics.state import LAMBDA
+
+__all__ = ["AtmoTetherSB3VecEnv", "SubEnvironment", "check_seed"]
 
 #: Names of :class:`SubEnvironment` itself, which ``set_attr`` must not replace.
 _VIEW_NAMES = ("vec_env", "index", "reset", "get_wrapper_attr")
@@ -55,9 +61,9 @@ class SubEnvironment:
         """Start a new episode in this environment only (Gymnasium's signature); the others keep running."""
         v, i = self.vec_env, self.index
         if seed is not None:
-            check_seed(seed)
+            seed = check_seed(seed)
             v.batch.seed([seed if j == i else None for j in range(v.num_envs)])
-        v.batch.reset_one(i, options or None)
+        v.batch.reset_one(i, options)
         return v.batch.obs[i].copy(), {}
 
     def get_wrapper_attr(self, name: str) -> Any:
@@ -77,13 +83,6 @@ class SubEnvironment:
         return value
 
 
-def check_seed(seed: Any) -> int:
-    """``seed`` as an int, if it is an integer >= 0 (not a string, a bool or a float)."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed = {seed!r} must be an integer in [0, inf) or None")
-    return int(seed)
-
-
 class AtmoTetherSB3VecEnv(VecEnv):
     """``num_envs`` AtmoTether-v0 environments as one SB3 ``VecEnv``.
 
@@ -99,7 +98,8 @@ class AtmoTetherSB3VecEnv(VecEnv):
         self.render_mode = None
         self.envs = [SubEnvironment(self, i) for i in range(self.batch.num_envs)]
         super().__init__(self.batch.num_envs, self.task.observation_space, self.task.action_space)
-        self._actions: NDArray | None = None
+        self._actions: Any = None
+        self._waiting = False  # step_async has given actions that step_wait has not used yet
         self._started = False
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
@@ -114,8 +114,9 @@ class AtmoTetherSB3VecEnv(VecEnv):
 
     def reset(self) -> NDArray[np.float32]:
         self.batch.seed(self._seeds)
+        self._started = False
         for i in range(self.num_envs):
-            self.batch.reset_one(i, self._options[i] or None)
+            self.batch.reset_one(i, self._options[i])
         self.reset_infos = [{} for _ in range(self.num_envs)]
         self._reset_seeds()
         self._reset_options()
@@ -123,18 +124,21 @@ class AtmoTetherSB3VecEnv(VecEnv):
         return self.batch.obs.copy()
 
     def step_async(self, actions: NDArray) -> None:
-        self._actions = actions
+        self._require_reset()
+        self._actions, self._waiting = actions, True
 
     def step_wait(self):
-        if not self._started:
-            raise RuntimeError("reset() must be called before step()")
+        self._require_reset()
+        if not self._waiting:
+            raise RuntimeError("AtmoTetherSB3VecEnv: step_wait() without step_async(actions) before it")
         b = self.batch
-        b.step(b.validated_actions(self._actions), np.ones(self.num_envs, dtype=bool))
+        actions, self._actions, self._waiting = self._actions, None, False
+        b.step(b.validated_actions(actions), np.ones(self.num_envs, dtype=bool))
         terminated = b.terminated()
         truncated = b.truncated()
         dones = terminated | truncated
         rewards = b.rewards.astype(np.float32)
-        errors = (b.X[:, R] - self.task.x_eq[R]) / 1e3
+        errors = self.task.altitude_error_km(b.X)
         infos: list[dict[str, Any]] = [
             {"altitude_error_km": float(errors[i]), "lambda_applied": float(b.U[i, LAMBDA])}
             for i in range(self.num_envs)
@@ -177,6 +181,10 @@ class AtmoTetherSB3VecEnv(VecEnv):
 
     def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
         return [False for _ in self._indices(indices)]
+
+    def _require_reset(self) -> None:
+        if not self._started:
+            raise ResetNeeded("AtmoTetherSB3VecEnv: call reset() before step() (step_async/step_wait)")
 
     def _indices(self, indices: Any) -> list[int]:
         if indices is None:

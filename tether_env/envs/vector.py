@@ -10,27 +10,33 @@ reset with seed ``s + i`` under the same actions.
 Autoreset is ``NEXT_STEP`` (Gymnasium's default): the step after a sub-environment ends resets it, returning
 its first observation with reward 0 and both flags false. Truncation at the time limit is counted inside.
 ``infos`` holds each quantity of the single environment's ``info`` as an array of N, with Gymnasium's
-``_key`` masks; ``termination`` is set where an episode terminated.
+``_key`` masks (the same builder, :meth:`~tether_env.envs.atmotether.AtmoTetherTask.info`); ``termination``
+is set where an episode terminated. ``step`` before the first ``reset`` raises
+``gymnasium.error.ResetNeeded``. ``reset(seed=...)`` takes an integer >= 0 (environment ``i`` gets
+``seed + i``), a list of ``num_envs`` such integers or None entries, or None; anything else (a string, a
+bool, a float, a negative number) raises ``ValueError``, as do bad actions and options (see
+:mod:`tether_env.envs.validation`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from tether_env.envs import kernels
-from tether_env.envs.atmotether import N_OBS, OBSERVATION_SCALE, AtmoTetherConfig, AtmoTetherTask
-from tether_env.physics import core
+from tether_env.envs.atmotether import AtmoTetherConfig, AtmoTetherTask
+from tether_env.envs.observation import N_OBS, OBSERVATION_SCALE, STATE_BOUND
+from tether_env.envs.validation import batch_seeds, validated_actions
 from tether_env.physics.model import pack_params
 from tether_env.physics.params import check_range
-from tether_env.physics.state import LAMBDA, N_STATE, THETA_P, THETA_T, R
+from tether_env.physics.state import LAMBDA, N_STATE
 
 #: Below this many environments one thread steps them all: starting the parallel loop costs more.
 _PARALLEL_FROM = 32
@@ -67,32 +73,35 @@ class TetherBatch:
         self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
         self._step = kernels.step_batch if n >= _PARALLEL_FROM else kernels.step_batch_serial
 
-    def seed(self, seed: int | Sequence[int | None] | None) -> None:
-        """Reseed the per-environment generators: an int ``s`` gives environment ``i`` the seed ``s + i``;
-        a list gives each its own, and a None entry (or ``seed=None``) keeps that generator as it is."""
-        if seed is None:
-            return
-        seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, (int, np.integer)) else list(seed)
-        if len(seeds) != self.num_envs:
-            raise ValueError(f"seed must be an int or a list of {self.num_envs} seeds, got {len(seeds)}")
-        for i, s in enumerate(seeds):
+    def seed(self, seed: Any) -> None:
+        """Reseed the per-environment generators (:func:`~tether_env.envs.validation.batch_seeds`): an int
+        ``s`` gives environment ``i`` the seed ``s + i``; a list gives each its own, and a None entry (or
+        ``seed=None``) keeps that generator as it is."""
+        for i, s in enumerate(batch_seeds(seed, self.num_envs)):
             if s is not None:
-                self.rngs[i] = seeding.np_random(int(s))[0]
+                self.rngs[i] = seeding.np_random(s)[0]
 
-    def reset_one(self, i: int, options: dict[str, Any] | None = None) -> None:
-        """Start a new episode in environment ``i`` from its own generator."""
-        t = self.task
-        x, p, amplitude = t.start(self.rngs[i], options)
-        self.X[i] = x
-        self.P[i] = p
-        self.U[i, LAMBDA] = t.lam_eq
+    def reset_one(self, i: int, options: Any = None) -> None:
+        """Start a new episode in environment ``i`` from its own generator (the task's one reset)."""
+        start = self.task.start(self.rngs[i], options)
+        self.X[i] = start.x
+        self.U[i] = start.u
+        self._set_params(i, start.p)
+        self.obs[i] = start.observation
+        self.tension[i] = start.tension_N
+        self.q[i] = start.dynamic_pressure_Pa
+        self.bulge_amplitude[i] = start.bulge_amplitude
         self.steps[i] = 0
-        self.bulge_amplitude[i] = amplitude
         self.codes[i] = kernels.RUNNING
         self.rewards[i] = 0.0
-        self.tension[i] = core.derivatives(self.X[i], self.U[i], self.P[i], self.work[i, 0])
-        self.q[i] = core.dynamic_pressure(self.X[i], self.P[i])
-        kernels.observe(self.X[i], t.lam_eq, self.P[i], t.x_eq, OBSERVATION_SCALE, self.obs[i])
+
+    def _set_params(self, i: int, p: NDArray[np.float64]) -> None:
+        # Plant overrides of the tether length or the scale height change the number of quadrature nodes at
+        # the end of the packed vector: rows are padded with zeros (the core reads only its N_QUAD nodes).
+        if p.size > self.P.shape[1]:
+            self.P = np.pad(self.P, ((0, 0), (0, p.size - self.P.shape[1])))
+        self.P[i, : p.size] = p
+        self.P[i, p.size :] = 0.0
 
     def step(self, lam: NDArray[np.float64], active: NDArray[np.bool_]) -> None:
         """Advance the ``active`` environments one period with attachment points ``lam`` (already valid)."""
@@ -108,6 +117,7 @@ class TetherBatch:
             self.work,
             t.x_eq,
             OBSERVATION_SCALE,
+            STATE_BOUND,
             t.lam_eq,
             t.max_error_m,
             self.obs,
@@ -125,38 +135,13 @@ class TetherBatch:
         return ~self.terminated() & (self.steps >= self.task.max_steps)
 
     def info_arrays(self) -> dict[str, NDArray]:
-        """The single environment's ``info`` quantities, one array of N each."""
-        t = self.task
-        return {
-            "time_s": self.steps * t.control_period_s,
-            "altitude_km": (self.X[:, R] - t.model.mars.R_planet) / 1e3,
-            "altitude_error_km": (self.X[:, R] - t.x_eq[R]) / 1e3,
-            "lambda_applied": self.U[:, LAMBDA].copy(),
-            "tension_N": self.tension.copy(),
-            "theta_t_rad": self.X[:, THETA_T].copy(),
-            "theta_p_rad": self.X[:, THETA_P].copy(),
-            "dynamic_pressure_Pa": self.q.copy(),
-            "bulge_amplitude": self.bulge_amplitude.copy(),
-        }
+        """The single environment's ``info`` quantities, one array of N each (the task's one builder)."""
+        return self.task.info(self.X, self.U[:, LAMBDA], self.tension, self.steps, self.q, self.bulge_amplitude)
 
     def validated_actions(self, actions: Any) -> NDArray[np.float64]:
-        """Commanded lambdas (N,) from ``actions`` (N,) or (N, 1), saturated; ``ValueError`` if not finite."""
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape not in ((self.num_envs,), (self.num_envs, 1)):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 1), got {a.shape}")
-        a = a.reshape(self.num_envs)
-        bad = ~np.isfinite(a)
-        if bad.any():
-            raise ValueError(
-                f"actions must be finite; got {a[bad][:3].tolist()} at indices {np.flatnonzero(bad)[:3].tolist()}"
-            )
-        lam = np.clip(a, -1.0, 1.0)
-        rate = self.task.config.action_rate_limit_per_s
-        if rate is not None:
-            step = rate * self.task.control_period_s
-            previous = self.U[:, LAMBDA]
-            lam = np.clip(lam, previous - step, previous + step)
-        return lam
+        """The lambdas (N,) to apply for ``actions`` (N,) or (N, 1): saturated, slew-limited if the task is
+        (:meth:`~tether_env.envs.atmotether.AtmoTetherTask.applied_lambda`); ``ValueError`` if not valid."""
+        return self.task.applied_lambda(validated_actions(actions, self.num_envs), self.U[:, LAMBDA])
 
 
 def _with_masks(values: dict[str, NDArray], mask: NDArray[np.bool_]) -> dict[str, Any]:
@@ -188,17 +173,24 @@ class AtmoTetherVectorEnv(gym.vector.VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.equilibrium = self.task.equilibrium
+        self.reward_range = self.task.reward_range
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._started = False
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed if isinstance(seed, (int, np.integer)) or seed is None else None)
-        self.batch.seed(seed)
+        seeds = batch_seeds(seed, self.num_envs)
+        super().reset(seed=seeds[0] if isinstance(seed, (int, np.integer)) else None)
+        self.batch.seed(seeds)
+        self._started = False
         for i in range(self.num_envs):
             self.batch.reset_one(i, options)
         self._autoreset[:] = False
+        self._started = True
         return self.batch.obs.copy(), _with_masks(self.batch.info_arrays(), np.ones(self.num_envs, dtype=bool))
 
     def step(self, actions: Any):
+        if not self._started:
+            raise ResetNeeded("AtmoTetherVectorEnv: call reset() before step()")
         b = self.batch
         lam = b.validated_actions(actions)
         restart = self._autoreset.copy()
