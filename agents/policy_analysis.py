@@ -31,7 +31,7 @@ from agents.runs import read_learning_curve, read_model_folder
 from tether_env import ENV_ID
 from tether_env.analysis.linearize import LinearModel, linearize
 from tether_env.analysis.lqr import design_lqr, zoh
-from tether_env.envs.atmotether import N_OBS, OBSERVATION_SCALE
+from tether_env.envs.observation import COS_PSI, N_OBS, OBSERVATION_SCALE, PREVIOUS_LAMBDA
 from tether_env.physics.state import LAMBDA, N_LINEAR_STATE, STATE_NAMES
 
 FD_STEP = 1e-3  # finite-difference step, in observation units (the observation is of order one)
@@ -45,8 +45,8 @@ def policy_gain(agent: Any, lam_eq: float) -> dict[str, Any]:
     :param lam_eq: the equilibrium's lambda (the previous lambda of the observation).
     """
     base = np.zeros(N_OBS)
-    base[N_LINEAR_STATE + 1] = 1.0  # bulge phase 0: cos = 1
-    base[N_OBS - 1] = lam_eq
+    base[COS_PSI] = 1.0  # bulge phase 0
+    base[PREVIOUS_LAMBDA] = lam_eq
 
     def act(obs: np.ndarray) -> float:
         # The command before the agent's slew limit: the limit is not part of a linear law, and a command
@@ -61,7 +61,7 @@ def policy_gain(agent: Any, lam_eq: float) -> dict[str, Any]:
         grad[i] = (act(up) - act(down)) / (2 * FD_STEP)
     return {
         "K": (-grad[:N_LINEAR_STATE] / OBSERVATION_SCALE).tolist(),
-        "previous_lambda_gain": float(grad[N_OBS - 1]),
+        "previous_lambda_gain": float(grad[PREVIOUS_LAMBDA]),
         "offset_from_trim": act(base) - lam_eq,
     }
 
