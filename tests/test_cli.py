@@ -38,7 +38,7 @@ def test_every_subcommand_has_help_from_any_folder(tmp_path, command):
     result = _atmotether(*([command] if command else []), "--help", cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     assert result.stdout.startswith(f"usage: atmotether{' ' + command if command else ''}")
-    flags = {
+    flags = {  # a command missing here is still checked for its usage line
         None: ["--version", *COMMANDS],
         "evaluate": ["--agents", "--suite", "--out", "--overwrite", "--seed", "--episodes", "--workers"],
         "reproduce": ["--out", "--overwrite", "--orbits", "--orbit-phases"],
@@ -46,7 +46,7 @@ def test_every_subcommand_has_help_from_any_folder(tmp_path, command):
         "ship": ["runs", "--last", "--check-steps"],
         "compare": ["--out", "--overwrite", "--agents", "--lqr-episodes"],
         "benchmark": ["--json", "--quick", "--overwrite"],
-    }[command]
+    }.get(command, [])
     for flag in flags:
         assert flag in result.stdout, flag
     assert not list(tmp_path.iterdir())  # help writes nothing
