@@ -73,19 +73,22 @@ class EpisodeSpec:
 
 
 def suite_episodes(
-    suite: str, seed: int, n_episodes: int | None = None, tether_length_km: float | None = None
+    suite: str,
+    seed: int,
+    n_episodes: int | None = None,
+    tether_length_km: float | None = None,
+    thrust_law: str | None = None,
 ) -> list[EpisodeSpec]:
-    """The episodes of ``suite`` for master ``seed``; ``n_episodes`` overrides the default count and
-    ``tether_length_km`` the environment's tether length (not the paper scenarios', which are the paper's)."""
+    """The episodes of ``suite`` for master ``seed``; ``n_episodes`` overrides the default count, and
+    ``tether_length_km`` and ``thrust_law`` the environment's keywords of those names in the random suites
+    (the paper scenarios stay the paper's)."""
     if suite not in SUITES:
         raise ValueError(f"suite = {suite!r} is not one of {SUITES}")
     specs = _suite_episodes(suite, seed, n_episodes)
-    if tether_length_km is None:
+    changes = {k: v for k, v in (("tether_length_km", tether_length_km), ("thrust_law", thrust_law)) if v is not None}
+    if not changes:
         return specs
-    return [
-        spec if spec.scenario else replace(spec, env_kwargs={**spec.env_kwargs, "tether_length_km": tether_length_km})
-        for spec in specs
-    ]
+    return [spec if spec.scenario else replace(spec, env_kwargs={**spec.env_kwargs, **changes}) for spec in specs]
 
 
 def _suite_episodes(suite: str, seed: int, n_episodes: int | None) -> list[EpisodeSpec]:

@@ -80,17 +80,19 @@ def plan_evaluation(
     n_episodes: int | None = None,
     tether_length_km: float | None = None,
     workers: int = 1,
+    thrust_law: str | None = None,
 ) -> EvaluationPlan:
     """Check an evaluation before anything runs and list its episodes.
 
-    Every agent is built once on an environment made with ``tether_length_km``, so that a bad environment
-    keyword, agent name or model folder fails here, before a worker starts.
+    Every agent is built once on an environment made with ``tether_length_km`` and ``thrust_law``, so that a
+    bad environment keyword, agent name or model folder fails here, before a worker starts.
 
     :param agents: names of :data:`agents.AGENTS` or ``LABEL=MODEL_DIR``, each with its own label.
     :param suites: names of :data:`agents.evaluation.SUITES`.
     :param seed: the master seed of the suites' episodes (an integer >= 0).
     :param n_episodes: episodes per random suite (default: the suite's own).
     :param tether_length_km: tether length of the random suites (default: the environment's).
+    :param thrust_law: the orbiter's thrust law in the random suites (default: the environment's).
     :param workers: processes to spread the episodes over (>= 1).
     :raises ValueError: naming what is wrong (:class:`agents.cli.MissingFileError` for a missing model).
     """
@@ -103,8 +105,11 @@ def plan_evaluation(
         raise ValueError(f"seed = {seed!r} must be an integer >= 0")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers = {workers!r} must be an integer >= 1")
-    specs = tuple(spec for suite in suites for spec in suite_episodes(suite, int(seed), n_episodes, tether_length_km))
-    env = gym.make(ENV_ID, **({} if tether_length_km is None else {"tether_length_km": tether_length_km}))
+    specs = tuple(
+        spec for suite in suites for spec in suite_episodes(suite, int(seed), n_episodes, tether_length_km, thrust_law)
+    )
+    keywords = {"tether_length_km": tether_length_km, "thrust_law": thrust_law}
+    env = gym.make(ENV_ID, **{k: v for k, v in keywords.items() if v is not None})
     try:
         for name in agents:
             make_agent(name, env)

@@ -172,3 +172,18 @@ def test_orbit_aggregate_reports_phase_bins_worst_bin_and_fig11():
     assert result["paper-fig11"]["return"] == 7.0
     assert result["residual_altitude_oscillation_km"] == 0.5
     assert [b["n_episodes"] for b in phase_bins(episodes[:-1])] == [1] * PHASE_BINS
+
+
+def test_feasibility_search_never_does_worse_than_the_reference():
+    from agents.feasibility import objective, optimise_correction
+
+    options = {"bulge_apex_longitude_rad": 1.0, "altitude_offset_km": 5.0}
+    env_kwargs = {"thrust_law": "held", "episode_duration_s": 60.0}
+    result = optimise_correction(seed=0, options=options, env_kwargs=env_kwargs, n_knots=3, max_evaluations=12)
+    assert result.evaluations >= 3 and result.correction.shape == (3,)
+    assert np.all(np.abs(result.correction) <= 0.5)
+    assert result.objective_optimised <= result.objective_reference  # Powell starts from no correction
+    steps = result.reference.time_s.size
+    assert result.objective_reference == pytest.approx(objective(result.reference, steps, 40.0))
+    summary = result.summary()
+    assert summary["optimised_end_s"] == pytest.approx(60.0) and summary["evaluations"] == result.evaluations

@@ -13,4 +13,5 @@ the command line, recorded in what it writes. The modules import only what their
 | ship      | :mod:`agents.shipping` (a run into ``agents/models``)            |
 | compare   | :mod:`agents.policy_analysis` (learned policies against the LQR) |
 | benchmark | :mod:`tether_env.benchmark` (speeds against CartPole-v1)          |
+| feasibility | :mod:`agents.feasibility` (a lambda history where the LQR loses the probe) |
 """

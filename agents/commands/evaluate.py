@@ -41,6 +41,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--tether-length-km", type=float, default=None, help="tether length of the random suites (default 300)"
     )
+    parser.add_argument(
+        "--thrust-law",
+        default=None,
+        choices=["held", "bulge_tracking"],
+        help="the orbiter's thrust in the random suites (default: the environment's, bulge_tracking)",
+    )
 
 
 def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
@@ -54,7 +60,13 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     check_at_least("--episodes", args.episodes, 1)
     try:  # fail fast, before any worker starts, on a bad environment keyword or an agent that cannot be built
         plan = plan_evaluation(
-            agents, expand_suites(args.suite), args.seed, args.episodes, args.tether_length_km, args.workers
+            agents,
+            expand_suites(args.suite),
+            args.seed,
+            args.episodes,
+            args.tether_length_km,
+            args.workers,
+            args.thrust_law,
         )
     except ValueError as err:
         raise UserError(f"{err}") from None
