@@ -142,6 +142,7 @@ def run_episode(env: gym.Env, agent: Predictor, spec: EpisodeSpec) -> dict[str, 
     dt = base.control_period_s
     obs, info = env.reset(seed=spec.seed, options=spec.options or None)
     errors, lams, times, attitudes = [info["altitude_error_km"]], [], [info["time_s"]], [info["theta_p_rad"]]
+    tensions = [info["tension_N"]]
     total, state = 0.0, None
     start = np.array([True])
     while True:
@@ -153,6 +154,7 @@ def run_episode(env: gym.Env, agent: Predictor, spec: EpisodeSpec) -> dict[str, 
         lams.append(info["lambda_applied"])
         times.append(info["time_s"])
         attitudes.append(info["theta_p_rad"])
+        tensions.append(info["tension_N"])
         if terminated or truncated:
             break
     err = np.asarray(errors)
@@ -187,6 +189,7 @@ def run_episode(env: gym.Env, agent: Predictor, spec: EpisodeSpec) -> dict[str, 
             "altitude_error_km": errors,
             "lambda": [lam_eq, *lams],
             "theta_p_deg": list(np.degrees(attitudes)),
+            "tension_N": tensions,
         }
     return result
 

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize
 
+from agents.evaluation import EpisodeSpec, run_episode
 from agents.lqr import LQRAgent
 from tether_env import ENV_ID
 from tether_env.envs.atmotether import RECOVERY_S
@@ -56,16 +57,23 @@ class Trajectory:
 
 @dataclass(frozen=True)
 class FeasibilityResult:
-    """The reference episode and the optimised one, with the correction's knots and the search's cost."""
+    """The reference episode and the optimised one (``episodes``), the correction (its knots, s, and values)
+    and the search: the two objectives (reference, optimised), the episodes it ran and its wall time, s."""
 
-    reference: Trajectory
-    optimised: Trajectory
+    episodes: tuple[Trajectory, Trajectory]
     knots_s: NDArray[np.float64]
     correction: NDArray[np.float64]
-    objective_reference: float
-    objective_optimised: float
+    objectives: tuple[float, float]
     evaluations: int
     wall_s: float
+
+    @property
+    def reference(self) -> Trajectory:
+        return self.episodes[0]
+
+    @property
+    def optimised(self) -> Trajectory:
+        return self.episodes[1]
 
     def summary(self) -> dict[str, Any]:
         """The numbers ``docs/orbit.md`` reports, as plain JSON types."""
@@ -77,33 +85,42 @@ class FeasibilityResult:
             "optimised_max_error_after_recovery_km": self.optimised.max_error_after_recovery_km(),
             "optimised_min_tension_N": float(self.optimised.tension_N.min()),
             "optimised_lambda_range": [float(self.optimised.lam.min()), float(self.optimised.lam.max())],
-            "objective_reference": self.objective_reference,
-            "objective_optimised": self.objective_optimised,
+            "objective_reference": self.objectives[0],
+            "objective_optimised": self.objectives[1],
             "evaluations": self.evaluations,
             "wall_s": self.wall_s,
             "correction": self.correction.tolist(),
         }
 
 
+class CorrectedAgent:
+    """The reference agent with a known correction ``c(t)`` (piecewise linear through ``knots_s``) added to its
+    command before its slew limit; SB3's ``predict``, for one environment."""
+
+    def __init__(self, agent: LQRAgent, knots_s: NDArray, correction: NDArray) -> None:
+        self.agent, self.knots_s, self.correction = agent, knots_s, correction
+        self._time_s = 0.0
+
+    def predict(
+        self, observation: NDArray, state: Any = None, episode_start: NDArray | None = None, deterministic: bool = True
+    ) -> tuple[NDArray[np.float32], Any]:
+        if episode_start is not None and bool(np.asarray(episode_start).ravel()[0]):
+            self._time_s = 0.0
+        extra = np.interp(self._time_s, self.knots_s, self.correction)
+        self._time_s += self.agent.control_period_s
+        return slew_limited(self.agent.command(observation) + extra, observation, self.agent.max_step), state
+
+
 def run_with_correction(
     env: gym.Env, agent: LQRAgent, seed: int, options: dict[str, Any], knots_s: NDArray, correction: NDArray
 ) -> Trajectory:
     """The episode of ``seed`` and reset ``options`` with ``correction`` (at ``knots_s``) added to the agent's
-    command before its slew limit."""
-    obs, info = env.reset(seed=seed, options=options)
-    times, errors, lams, tensions = [], [], [], []
-    while True:
-        extra = np.interp(info["time_s"], knots_s, correction)
-        action = slew_limited(agent.command(obs) + extra, obs, agent.max_step)
-        obs, _, terminated, truncated, info = env.step(action)
-        times.append(info["time_s"])
-        errors.append(info["altitude_error_km"])
-        lams.append(info["lambda_applied"])
-        tensions.append(info["tension_N"])
-        if terminated or truncated:
-            break
+    command before its slew limit (the per-step values, without the initial state)."""
+    spec = EpisodeSpec("orbit", 0, {}, seed, options, record=True)
+    result = run_episode(env, CorrectedAgent(agent, knots_s, correction), spec)
+    series = {k: np.asarray(v[1:], dtype=float) for k, v in result["series"].items()}
     return Trajectory(
-        np.asarray(times), np.asarray(errors), np.asarray(lams), np.asarray(tensions), info.get("termination", "")
+        series["time_s"], series["altitude_error_km"], series["lambda"], series["tension_N"], result["termination"]
     )
 
 
@@ -156,12 +173,13 @@ def optimise_correction(
     optimised = run_with_correction(env, agent, seed, options, knots, best)
     env.close()
     return FeasibilityResult(
-        reference=reference,
-        optimised=optimised,
+        episodes=(reference, optimised),
         knots_s=knots,
         correction=best,
-        objective_reference=objective(reference, task.max_steps, max_error_km),
-        objective_optimised=objective(optimised, task.max_steps, max_error_km),
+        objectives=(
+            objective(reference, task.max_steps, max_error_km),
+            objective(optimised, task.max_steps, max_error_km),
+        ),
         evaluations=evaluations,
         wall_s=time.perf_counter() - start,
     )
@@ -179,8 +197,6 @@ class Case:
 
 
 def _episode_worker(task: tuple[dict[str, Any], list[Any]]) -> list[dict[str, Any]]:
-    from agents.evaluation import run_episode
-
     env_kwargs, specs = task
     env = gym.make(ENV_ID, **env_kwargs)
     agent = LQRAgent(env)

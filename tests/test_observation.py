@@ -1,6 +1,7 @@
 """The one contract of what agents see: tether_env.envs.observation, and who uses it."""
 
 import math
+import re
 
 import gymnasium as gym
 import numpy as np
@@ -10,7 +11,7 @@ import agents.lqr
 import agents.sb3
 import agents.shaping
 import tether_env
-from tether_env.envs import atmotether, kernels, observation, sb3, vector
+from tether_env.envs import atmotether, kernels, sb3, vector
 from tether_env.envs.atmotether import AtmoTetherTask, EpisodeStart
 from tether_env.envs.observation import (
     COS_PSI,
@@ -40,12 +41,16 @@ def test_every_user_imports_the_one_module():
         OBSERVATION_SCALE[0] = 1.0
 
 
-def test_the_environment_docstring_shows_the_module_s_table():
-    rows = [line for line in observation.__doc__.splitlines() if line.startswith("|")]
-    assert len(rows) == N_OBS + 3  # header, rule, 10 entries, one continuation line
-    assert "\n".join(rows) in atmotether.__doc__
-    for i, name in enumerate(OBSERVATION_NAMES):
-        assert any(row.startswith(f"| {i} ") and f" {name} " in row for row in rows), name
+def test_the_environment_docstring_shows_the_module_s_layout():
+    rows = [line for line in atmotether.__doc__.splitlines() if re.match(r"\| \d+ +\|", line)]
+    assert len(rows) == N_OBS
+    for i, (row, name) in enumerate(zip(rows, OBSERVATION_NAMES, strict=True)):
+        assert row.startswith(f"| {i} ") and f" {name} " in row, (row, name)
+    for i, scale in enumerate(("10 km", "0.05 rad", "0.3 rad", "50 m/s", "4e-6 rad/s", "1e-4 rad/s", "0.5 rad/s")):
+        assert scale in rows[i]
+    np.testing.assert_array_equal(OBSERVATION_SCALE, [10e3, 0.05, 0.3, 50.0, 4e-6, 1e-4, 0.5])
+    for name in ("SIN_PSI", "COS_PSI", "PREVIOUS_LAMBDA"):
+        assert f"index ``{name}``" in atmotether.__doc__
 
 
 def test_space_bounds_and_layout_are_what_the_kernel_writes():

@@ -182,8 +182,8 @@ def test_feasibility_search_never_does_worse_than_the_reference():
     result = optimise_correction(seed=0, options=options, env_kwargs=env_kwargs, n_knots=3, max_evaluations=12)
     assert result.evaluations >= 3 and result.correction.shape == (3,)
     assert np.all(np.abs(result.correction) <= 0.5)
-    assert result.objective_optimised <= result.objective_reference  # Powell starts from no correction
+    assert result.objectives[1] <= result.objectives[0]  # Powell starts from no correction
     steps = result.reference.time_s.size
-    assert result.objective_reference == pytest.approx(objective(result.reference, steps, 40.0))
+    assert result.objectives[0] == pytest.approx(objective(result.reference, steps, 40.0))
     summary = result.summary()
     assert summary["optimised_end_s"] == pytest.approx(60.0) and summary["evaluations"] == result.evaluations

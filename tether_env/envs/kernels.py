@@ -77,101 +77,28 @@ def step_single(x, u, p, dt, n_sub, work, x_eq, obs_scale, state_bound, lam_eq, 
 
 
 @njit(cache=True)
-def _step_row(
-    i, X, U, P, dt, n_sub, work, x_eq, obs_scale, state_bound, lam_eq, max_error_m, OBS, tension, rewards, reasons, q
-):
-    t, r, c, qi = step_single(
-        X[i], U[i], P[i], dt, n_sub, work[i], x_eq, obs_scale, state_bound, lam_eq, max_error_m, OBS[i]
-    )
-    tension[i] = t
-    rewards[i] = r
-    reasons[i] = c
-    q[i] = qi
+def _step_row(i, active, X, U, P, work, OBS, task, results):
+    if active[i]:
+        dt, n_sub, x_eq, obs_scale, state_bound, lam_eq, max_error_m = task
+        tension, rewards, reasons, q = results
+        tension[i], rewards[i], reasons[i], q[i] = step_single(
+            X[i], U[i], P[i], dt, n_sub, work[i], x_eq, obs_scale, state_bound, lam_eq, max_error_m, OBS[i]
+        )
 
 
 @njit(cache=True, parallel=True)
-def step_batch(
-    active,
-    X,
-    U,
-    P,
-    dt,
-    n_sub,
-    work,
-    x_eq,
-    obs_scale,
-    state_bound,
-    lam_eq,
-    max_error_m,
-    OBS,
-    tension,
-    rewards,
-    reasons,
-    q,
-):
-    """:func:`step_single` for the rows of a batch where ``active`` is true, rows in parallel."""
+def step_batch(active, X, U, P, work, OBS, task, results):
+    """:func:`step_single` for the rows of a batch where ``active`` is true, rows in parallel.
+
+    ``task = (dt, n_sub, x_eq, obs_scale, state_bound, lam_eq, max_error_m)`` is what every row shares (the
+    arguments of :func:`step_single`); ``results = (tension, rewards, reasons, q)`` receive its outputs.
+    """
     for i in prange(X.shape[0]):
-        if active[i]:
-            _step_row(
-                i,
-                X,
-                U,
-                P,
-                dt,
-                n_sub,
-                work,
-                x_eq,
-                obs_scale,
-                state_bound,
-                lam_eq,
-                max_error_m,
-                OBS,
-                tension,
-                rewards,
-                reasons,
-                q,
-            )
+        _step_row(i, active, X, U, P, work, OBS, task, results)
 
 
 @njit(cache=True)
-def step_batch_serial(
-    active,
-    X,
-    U,
-    P,
-    dt,
-    n_sub,
-    work,
-    x_eq,
-    obs_scale,
-    state_bound,
-    lam_eq,
-    max_error_m,
-    OBS,
-    tension,
-    rewards,
-    reasons,
-    q,
-):
+def step_batch_serial(active, X, U, P, work, OBS, task, results):
     """:func:`step_batch` on one thread, for small batches where starting threads costs more than it saves."""
     for i in range(X.shape[0]):
-        if active[i]:
-            _step_row(
-                i,
-                X,
-                U,
-                P,
-                dt,
-                n_sub,
-                work,
-                x_eq,
-                obs_scale,
-                state_bound,
-                lam_eq,
-                max_error_m,
-                OBS,
-                tension,
-                rewards,
-                reasons,
-                q,
-            )
+        _step_row(i, active, X, U, P, work, OBS, task, results)

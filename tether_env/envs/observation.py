@@ -5,21 +5,10 @@ Observations are float32 arrays of ``N_OBS = 10`` entries. The first seven are t
 paper's Eq. 13 from the equilibrium, each divided by its scale in ``OBSERVATION_SCALE`` (the paper's
 normalised state, lengths / R_p, velocities / (R_p phidot), rates / phidot, rescaled to order one) and
 clipped to ``+/-STATE_BOUND``; a non-finite deviation reads ``+STATE_BOUND``. Then the bulge phase
-``psi = phi - phi_b`` as its sine and cosine, and the lambda applied at the previous step:
-
-| idx | name                 | observation                               | scale (SI)  | bounds  |
-|-----|----------------------|-------------------------------------------|-------------|---------|
-| 0   | radius_error         | probe radius error R_p - R_eq             | 10 km       | +/-10   |
-| 1   | tether_angle_error   | tether angle error theta_t - theta_t,eq   | 0.05 rad    | +/-10   |
-| 2   | attitude_error       | probe attitude error theta_p - theta_p,eq | 0.3 rad     | +/-10   |
-| 3   | radial_velocity      | radial velocity Rdot_p                    | 50 m/s      | +/-10   |
-| 4   | orbital_rate_error   | orbital rate error phidot - phidot_eq     | 4e-6 rad/s  | +/-10   |
-| 5   | tether_rate          | tether rate thetadot_t                    | 1e-4 rad/s  | +/-10   |
-| 6   | pitch_rate           | probe pitch rate thetadot_p               | 0.5 rad/s   | +/-10   |
-| 7   | sin_bulge_phase      | sin(phi - phi_b), index ``SIN_PSI``       | -           | +/-1    |
-| 8   | cos_bulge_phase      | cos(phi - phi_b), index ``COS_PSI``       | -           | +/-1    |
-| 9   | previous_lambda      | lambda applied at the previous step,      | -           | +/-1    |
-|     |                      | index ``PREVIOUS_LAMBDA``                 |             |         |
+``psi = phi - phi_b`` as its sine and cosine, and the lambda applied at the previous step. The table of the
+entries, with their names (``OBSERVATION_NAMES``), scales and bounds, is the observation table of
+AtmoTether-v0's docstring (:mod:`tether_env.envs.atmotether`), where users look for it; a test keeps the
+two in step.
 
 The state entries follow :mod:`tether_env.physics.state` (index ``R`` is the radius error, ``THETA_P_DOT``
 the pitch rate, ...); :func:`state_deviation` turns observations back into SI deviations.

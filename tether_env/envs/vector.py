@@ -107,24 +107,16 @@ class TetherBatch:
         """Advance the ``active`` environments one period with attachment points ``lam`` (already valid)."""
         t = self.task
         self.U[active, LAMBDA] = lam[active]
+        shared = (t.substep_s, t.substeps, t.x_eq, OBSERVATION_SCALE, STATE_BOUND, t.lam_eq, t.max_error_m)
         self._step(
             active,
             self.X,
             self.U,
             self.P,
-            t.substep_s,
-            t.substeps,
             self.work,
-            t.x_eq,
-            OBSERVATION_SCALE,
-            STATE_BOUND,
-            t.lam_eq,
-            t.max_error_m,
             self.obs,
-            self.tension,
-            self.rewards,
-            self.codes,
-            self.q,
+            shared,
+            (self.tension, self.rewards, self.codes, self.q),
         )
         self.steps[active] += 1
 
