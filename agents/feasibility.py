@@ -274,7 +274,7 @@ def plot_study(cases: list[Case], results: list[FeasibilityResult], path: str) -
     axes[0, 0].legend(fontsize=8)
     for a in axes.ravel():
         a.grid(alpha=0.3)
-    fig.suptitle("Thrust held: the episodes the reference LQR loses, and a lambda history that holds them")
+    fig.suptitle("Thrust held: episodes the reference LQR loses, and the lambda histories the optimisation finds")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -21,8 +21,10 @@ Through whole orbits two more things matter (measured in ``docs/orbit.md``):
 * **The tether angle's weight.** The paper's ``Q`` weights theta_t 1e9 times less than the altitude, which
   leaves the tether-swing mode to drift for thousands of seconds after a large recovery; over an orbit it
   drifts into the region where the tether slackens. ``DEFAULT_Q_SLOW`` raises that one weight from 0.1 to
-  300: on 40 whole-orbit episodes (bulge-tracking thrust, 300 km) failures fell from 4 to 1 and the residual
-  altitude oscillation stayed below 0.9 km; 1000 and more lost no episode but let the residual exceed 1 km.
+  300: in the design sweep (40 whole-orbit episodes, bulge-tracking thrust, 300 km) failures fell from 4 to 1
+  and the residual altitude oscillation stayed below 0.9 km; 1000 and more lost no episode but let the
+  residual exceed 1 km. On the orbit suite the agent succeeds in 100 of 100 episodes (87 with the thrust
+  held).
 """
 
 from __future__ import annotations
