@@ -187,41 +187,24 @@ def optimise_correction(
 
 @dataclass(frozen=True)
 class Case:
-    """One episode the reference agent loses: its seed, reset options and how it ended."""
+    """One episode the reference agent loses: its seed, reset options, how it ended and where it started."""
 
     seed: int
     options: dict[str, Any]
     termination: str
-    end_s: float
     initial_altitude_error_km: float
 
 
-def _episode_worker(task: tuple[dict[str, Any], list[Any]]) -> list[dict[str, Any]]:
-    env_kwargs, specs = task
-    env = gym.make(ENV_ID, **env_kwargs)
-    agent = LQRAgent(env)
-    results = [run_episode(env, agent, spec) for spec in specs]
-    for r in results:
-        r["end_s"] = r["steps"] * env.unwrapped.control_period_s
-    return results
+def failing_cases(thrust_law: str, seed: int, workers: int) -> list[Case]:
+    """The orbit suite's episodes (master ``seed``) that the reference LQR loses with ``thrust_law``, in the
+    order of their bulge apex phase (the suite runs on :mod:`agents.runner`)."""
+    from agents.runner import plan_evaluation, run_evaluation
 
-
-def failing_cases(env_kwargs: dict[str, Any], seed: int, n_episodes: int | None, workers: int) -> list[Case]:
-    """The orbit suite's episodes (``seed``, ``n_episodes``) that the reference LQR loses under ``env_kwargs``,
-    in the order of their bulge apex phase."""
-    from multiprocessing import get_context
-
-    from agents.evaluation import suite_episodes
-
-    specs = [s for s in suite_episodes("orbit", seed, n_episodes) if not s.scenario]
-    chunks = [(env_kwargs, specs[i::workers]) for i in range(workers)]
-    with get_context().Pool(workers) as pool:
-        results = [r for chunk in pool.map(_episode_worker, chunks) for r in chunk]
-    options = {s.seed: s.options for s in specs}
-    lost = sorted((r for r in results if r["terminated"]), key=lambda r: r["bulge_apex_longitude_rad"])
-    return [
-        Case(r["seed"], options[r["seed"]], r["termination"], r["end_s"], r["initial_altitude_error_km"]) for r in lost
-    ]
+    plan = plan_evaluation(["lqr"], ["orbit"], seed, workers=workers, thrust_law=thrust_law)
+    options = {spec.seed: spec.options for spec in plan.specs if not spec.scenario}
+    lost = [e for e in run_evaluation(plan).episodes if e["terminated"] and not e["scenario"]]
+    lost.sort(key=lambda e: e["bulge_apex_longitude_rad"])
+    return [Case(e["seed"], options[e["seed"]], e["termination"], e["initial_altitude_error_km"]) for e in lost]
 
 
 def _optimise_worker(job: tuple[Case, dict[str, Any], int, int]) -> FeasibilityResult:
@@ -230,19 +213,19 @@ def _optimise_worker(job: tuple[Case, dict[str, Any], int, int]) -> FeasibilityR
 
 
 def study(
-    env_kwargs: dict[str, Any], seed: int, n_cases: int, n_knots: int, max_evaluations: int, workers: int
+    thrust_law: str, seed: int, n_cases: int, n_knots: int, max_evaluations: int, workers: int
 ) -> tuple[int, list[Case], list[FeasibilityResult]]:
-    """Run the orbit suite with the reference LQR under ``env_kwargs``, then optimise a correction for up to
+    """Run the orbit suite with the reference LQR and ``thrust_law``, then optimise a correction for up to
     ``n_cases`` of the episodes it loses, spread evenly over their phases. Returns the number of episodes
     lost, the chosen cases and their results."""
     from multiprocessing import get_context
 
-    lost = failing_cases(env_kwargs, seed, None, workers)
+    lost = failing_cases(thrust_law, seed, workers)
     if not lost:
         return 0, [], []
     picks = sorted({round(i * (len(lost) - 1) / max(n_cases - 1, 1)) for i in range(min(n_cases, len(lost)))})
     cases = [lost[i] for i in picks]
-    jobs = [(c, env_kwargs, n_knots, max_evaluations) for c in cases]
+    jobs = [(c, {"thrust_law": thrust_law}, n_knots, max_evaluations) for c in cases]
     with get_context().Pool(min(workers, len(jobs))) as pool:
         results = pool.map(_optimise_worker, jobs)
     return len(lost), cases, results

@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from agents.evaluation import PHASE_BINS, aggregate, phase_bins, run_episode, suite_episodes
+from agents.evaluation import PHASE_BINS, EpisodeSpec, aggregate, phase_bins, run_episode, suite_episodes
 from agents.lqr import LQRAgent
 from tether_env.analysis.disturbance import bulge_input, bulge_regulator
 from tether_env.analysis.equilibrium import equilibrium_at
@@ -108,16 +108,11 @@ def test_bulge_regulator_holds_the_altitude_of_the_linear_model():
 
 
 def _last_orbit_residual_km(env, agent, seed: int, apex: float) -> float:
-    obs, _ = env.reset(seed=seed, options={"bulge_apex_longitude_rad": apex, "altitude_offset_km": 0.0})
-    errors = []
-    while True:
-        obs, _, terminated, truncated, info = env.step(agent.predict(obs)[0])
-        errors.append(info["altitude_error_km"])
-        if terminated or truncated:
-            break
-    assert truncated and not terminated
+    options = {"bulge_apex_longitude_rad": apex, "altitude_offset_km": 0.0}
+    result = run_episode(env, agent, EpisodeSpec("orbit", 0, {}, seed, options, record=True))
+    assert not result["terminated"] and result["steps"] == env.unwrapped.max_steps
     per_orbit = round(env.unwrapped.task.orbit_period_s / env.unwrapped.control_period_s)
-    return 0.5 * float(np.ptp(errors[-per_orbit:]))
+    return 0.5 * float(np.ptp(result["series"]["altitude_error_km"][-per_orbit:]))
 
 
 def test_bulge_feedforward_rejects_the_bulge():

@@ -43,11 +43,9 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     check_at_least("--max-evaluations", args.max_evaluations, 1)
     prepare_output_folder(args.out, args.overwrite)
     start = time.time()
-    env_kwargs = {"thrust_law": args.thrust_law}
-    lost, cases, results = study(env_kwargs, args.seed, args.cases, args.knots, args.max_evaluations, args.workers)
+    lost, cases, results = study(args.thrust_law, args.seed, args.cases, args.knots, args.max_evaluations, args.workers)
     rows = [
-        {"seed": c.seed, **c.options, "initial_altitude_error_km": c.initial_altitude_error_km,
-         "reference_termination": c.termination, **r.summary()}
+        {"seed": c.seed, **c.options, "initial_altitude_error_km": c.initial_altitude_error_km, **r.summary()}
         for c, r in zip(cases, results, strict=True)
     ]  # fmt: skip
     out = {"thrust_law": args.thrust_law, "orbit_suite_episodes_lost": lost, "cases": rows}
