@@ -1,32 +1,38 @@
 """Training configs in the rl-baselines3-zoo format, read with ``yaml.safe_load`` semantics and validated.
 
-A config maps the environment id to its hyperparameters::
+A config maps the environment id to its hyperparameters, exactly as rl-baselines3-zoo reads them (the
+shipped configs train unchanged with ``python -m rl_zoo3.train --algo ppo --env AtmoTether-v0
+--gym-packages tether_env --conf-file configs/ppo.yaml``)::
 
     AtmoTether-v0:
       n_timesteps: !!float 2e6
       policy: MlpPolicy
       n_envs: 16
       normalize: {norm_obs: true, norm_reward: true}
-      env_kwargs: {}
-      policy_kwargs: {net_arch: [64, 64], activation_fn: tanh}
+      env_kwargs: {density_scale_range: [0.7, 1.3]}
+      policy_kwargs: "dict(net_arch=[64, 64], activation_fn=nn.Tanh)"
       learning_rate: lin_3e-4
-      altitude_potential: 100  # this project's additions: reward shaping in training (agents/shaping.py)
-      plate_potential: 50
+      vec_env_wrapper:         # applied in order, below VecNormalize, as the zoo does
+        - agents.residual.ResidualLQR: {scale: 0.2}
+        - agents.shaping.PotentialShaping: {altitude: 100, gamma: 0.999}
       ...                      # any keyword of the algorithm's constructor
 
 The file does not name its algorithm (the zoo keeps one file per algorithm): it is given with the config
 (``--algo`` on the command line, ``algorithm=`` here), or taken from the file's stem when that is an
-algorithm's name (``ppo.yaml``, ``sac.yaml``).
+algorithm's name or starts with one and an underscore (``ppo.yaml``, ``ppo_residual.yaml``, ``tqc.yaml``).
 
-Nothing is ever evaluated: ``policy_kwargs`` is a mapping (``activation_fn`` is a name from
-:data:`ACTIVATIONS`), ``lin_<x>`` is a linear schedule from ``x`` to 0, and every key has a rule here (its
-type and allowed range) checked against the algorithm's constructor, the VecNormalize options and the
-environment's keywords. A key given twice in one mapping, an unknown key or a bad value raises
-:class:`ConfigError` (a ``ValueError``) naming the key, the value and what is allowed.
+Nothing is ever evaluated. ``policy_kwargs`` is a mapping, or the zoo's string ``"dict(key=value, ...)"``
+read by :func:`parse_policy_kwargs` (Python's ``ast``: literals, lists, dicts and the names of
+:data:`ACTIVATIONS` only); ``lin_<x>`` is a linear schedule from ``x`` to 0; ``vec_env_wrapper`` names only
+the wrappers of :data:`WRAPPERS`. Every key has a rule here (its type and allowed range) checked against the
+algorithm's constructor, the VecNormalize options, the wrappers' keywords and the environment's keywords. A
+key given twice in one mapping, an unknown key or a bad value raises :class:`ConfigError` (a ``ValueError``)
+naming the key, the value and what is allowed.
 """
 
 from __future__ import annotations
 
+import ast
 import copy
 import inspect
 import math
@@ -42,21 +48,37 @@ from agents.cli import MissingFileError, UserError
 from tether_env import ENV_ID
 from tether_env.envs.atmotether import AtmoTetherConfig
 
-ALGORITHMS = ("ppo", "sac")
-ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
+#: The algorithms, by their rl-baselines3-zoo names: SB3's PPO and SAC, sb3-contrib's TQC and RecurrentPPO.
+ALGORITHMS = ("ppo", "sac", "tqc", "ppo_lstm")
+#: The policy class each algorithm's config names (the zoo's ``policy`` key).
+POLICIES = MappingProxyType({"ppo": "MlpPolicy", "sac": "MlpPolicy", "tqc": "MlpPolicy", "ppo_lstm": "MlpLstmPolicy"})
+#: Activation functions, by the names a config may use: ours, or the zoo's ``nn.<Class>``.
+ACTIVATIONS = MappingProxyType(
+    {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU", "silu": "SiLU", "gelu": "GELU"}
+)
 NORMALIZE_KEYS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon")
-#: The policy keywords a config may set, per algorithm (those of SB3's MlpPolicy that suit a YAML file).
+_PPO_POLICY = ("net_arch", "activation_fn", "log_std_init", "ortho_init", "squash_output")
+_OFF_POLICY = ("net_arch", "activation_fn", "log_std_init")
+#: The policy keywords a config may set, per algorithm (those of the policy class that suit a YAML file).
 POLICY_KWARGS = MappingProxyType(
     {
-        "ppo": ("net_arch", "activation_fn", "log_std_init", "ortho_init", "squash_output"),
-        "sac": ("net_arch", "activation_fn", "log_std_init"),
+        "ppo": _PPO_POLICY,
+        "sac": _OFF_POLICY,
+        "tqc": (*_OFF_POLICY, "n_quantiles", "n_critics"),
+        "ppo_lstm": (*_PPO_POLICY, "lstm_hidden_size", "n_lstm_layers", "shared_lstm", "enable_critic_lstm"),
     }
 )
-_NET_ARCH_KEYS = MappingProxyType({"ppo": ("pi", "vf"), "sac": ("pi", "qf")})
+_NET_ARCH_KEYS = MappingProxyType(
+    {"ppo": ("pi", "vf"), "sac": ("pi", "qf"), "tqc": ("pi", "qf"), "ppo_lstm": ("pi", "vf")}
+)
 SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf")
-_ZOO_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "policy_kwargs")
-_PROJECT_KEYS = ("altitude_potential", "plate_potential")  # keys of this project beyond the zoo's
-_CONFIG_KEYS = (*_ZOO_KEYS, *_PROJECT_KEYS)
+_CONFIG_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "policy_kwargs", "vec_env_wrapper")
+#: The ``vec_env_wrapper`` entries a config may name (import path: class); nothing else is imported.
+WRAPPERS = MappingProxyType(
+    {"agents.shaping.PotentialShaping": "PotentialShaping", "agents.residual.ResidualLQR": "ResidualLQR"}
+)
+SHAPING = "agents.shaping.PotentialShaping"
+RESIDUAL = "agents.residual.ResidualLQR"
 _RESERVED = ("env", "seed", "verbose", "tensorboard_log", "device", "_init_setup_model")
 
 
@@ -65,13 +87,97 @@ class ConfigError(UserError, ValueError):
 
 
 def algorithm_class(name: str) -> type:
-    """The SB3 class of ``name`` (one of :data:`ALGORITHMS`)."""
+    """The SB3 or sb3-contrib class of ``name`` (one of :data:`ALGORITHMS`)."""
+    from sb3_contrib import TQC, RecurrentPPO
     from stable_baselines3 import PPO, SAC
 
-    classes = {"ppo": PPO, "sac": SAC}
+    classes = {"ppo": PPO, "sac": SAC, "tqc": TQC, "ppo_lstm": RecurrentPPO}
     if name not in classes:
         raise ConfigError(f"algorithm = {name!r} is not one of {ALGORITHMS}")
     return classes[name]
+
+
+def wrapper_class(path: str) -> type:
+    """The class of a :data:`WRAPPERS` entry."""
+    if path == SHAPING:
+        from agents.shaping import PotentialShaping
+
+        return PotentialShaping
+    if path == RESIDUAL:
+        from agents.residual import ResidualLQR
+
+        return ResidualLQR
+    raise ConfigError(f"vec_env_wrapper {path!r} is not one of {list(WRAPPERS)}")
+
+
+class _PolicyKwargsReader(ast.NodeVisitor):
+    """Reads the zoo's ``policy_kwargs`` string: ``dict(...)`` of literals, lists, dicts and activation names."""
+
+    def __init__(self, text: str) -> None:
+        self.text = text
+
+    def fail(self, node: ast.AST, why: str) -> ConfigError:
+        where = ast.get_source_segment(self.text, node) or type(node).__name__
+        return ConfigError(
+            f"policy_kwargs = {self.text!r}: {why} ({where!r}); allowed: dict(...) or {{...}} of numbers, "
+            f"strings, booleans, lists and the activations {[f'nn.{c}' for c in ACTIVATIONS.values()]}"
+        )
+
+    def value(self, node: ast.AST) -> Any:
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float, str, bool, type(None))):
+            return node.value
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub):
+            inner = self.value(node.operand)
+            if _is_number(inner):
+                return -inner
+        if isinstance(node, (ast.List, ast.Tuple)):
+            return [self.value(e) for e in node.elts]
+        if isinstance(node, ast.Dict):
+            if any(k is None for k in node.keys):
+                raise self.fail(node, "** is not allowed")
+            return {self.value(k): self.value(v) for k, v in zip(node.keys, node.values, strict=True)}
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" and not node.args:
+            if any(k.arg is None for k in node.keywords):
+                raise self.fail(node, "** is not allowed")
+            return {k.arg: self.value(k.value) for k in node.keywords}
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "nn":
+            if node.attr in ACTIVATIONS.values():
+                return f"nn.{node.attr}"
+        if (
+            isinstance(node, ast.Attribute)
+            and isinstance(node.value, ast.Attribute)
+            and isinstance(node.value.value, ast.Name)
+            and (node.value.value.id, node.value.attr) in (("th", "nn"), ("torch", "nn"))
+            and node.attr in ACTIVATIONS.values()
+        ):
+            return f"nn.{node.attr}"
+        raise self.fail(node, "not a literal or an allowed name")
+
+
+def parse_policy_kwargs(text: str) -> dict[str, Any]:
+    """The mapping of a zoo ``policy_kwargs`` string such as ``"dict(net_arch=[64, 64], activation_fn=nn.Tanh)"``,
+    read with :mod:`ast` (never evaluated); activations come back as ``"nn.<Class>"`` names.
+
+    :raises ConfigError: for anything but literals, lists, dicts and the names of :data:`ACTIVATIONS`.
+    """
+    try:
+        tree = ast.parse(text.strip(), mode="eval")
+    except SyntaxError as err:
+        raise ConfigError(f"policy_kwargs = {text!r} is not a Python expression: {err.msg}") from None
+    reader = _PolicyKwargsReader(text.strip())
+    value = reader.value(tree.body)
+    if not isinstance(value, dict):
+        raise reader.fail(tree.body, "must be a mapping")
+    return value
+
+
+def _activation(name: str) -> str | None:
+    """The torch class name of an activation given as ``tanh`` or ``nn.Tanh``, or None if unknown."""
+    if name in ACTIVATIONS:
+        return ACTIVATIONS[name]
+    if isinstance(name, str) and name.startswith("nn.") and name[3:] in ACTIVATIONS.values():
+        return name[3:]
+    return None
 
 
 def linear_schedule(initial: float) -> Callable[[float], float]:
@@ -164,12 +270,15 @@ def _positive_float(text: str) -> bool:
         return False
 
 
+_LEARNED_ENTROPY = ("sac", "tqc")
+
+
 def _ent_coef(key: str, value: Any, algorithm: str) -> None:
-    learned = ", 'auto' or 'auto_<initial value>'" if algorithm == "sac" else ""
+    learned = ", 'auto' or 'auto_<initial value>'" if algorithm in _LEARNED_ENTROPY else ""
     if isinstance(value, str):
-        if algorithm != "sac":
+        if algorithm not in _LEARNED_ENTROPY:
             raise ConfigError(
-                f"{key} = {value!r}: a learned entropy coefficient ('auto') is SAC's only; {algorithm} takes a "
+                f"{key} = {value!r}: a learned entropy coefficient ('auto') is SAC's and TQC's only; {algorithm} takes a "
                 "number in [0, inf)"
             )
         if value == "auto" or (value.startswith("auto_") and _positive_float(value[5:])):
@@ -205,43 +314,49 @@ _COMMON = MappingProxyType(
         "ent_coef": _ent_coef,
     }
 )
+_PPO_RULES = MappingProxyType(
+    {
+        **_COMMON,
+        "n_steps": _integer(1),
+        "n_epochs": _integer(1),
+        "gae_lambda": _number(0.0, 1.0),
+        "clip_range": _schedule(),
+        "clip_range_vf": _schedule(optional=True),
+        "normalize_advantage": _boolean,
+        "vf_coef": _number(0.0),
+        "max_grad_norm": _number(0.0, low_open=True),
+        "rollout_buffer_class": _null,
+        "rollout_buffer_kwargs": _mapping,
+        "target_kl": _number(0.0, low_open=True, optional=True),
+    }
+)
+_SAC_RULES = MappingProxyType(
+    {
+        **_COMMON,
+        "buffer_size": _integer(1),
+        "learning_starts": _integer(0),
+        "tau": _number(0.0, 1.0, low_open=True),
+        "train_freq": _train_freq,
+        "gradient_steps": _integer(1, also=(-1,)),
+        "action_noise": _null,
+        "replay_buffer_class": _null,
+        "replay_buffer_kwargs": _mapping,
+        "optimize_memory_usage": _boolean,
+        "n_steps": _integer(1),
+        "target_update_interval": _integer(1),
+        "target_entropy": _target_entropy,
+        "use_sde_at_warmup": _boolean,
+    }
+)
 #: The rule of every constructor keyword, per algorithm (a test checks that none is missing).
 RULES: Mapping[str, Mapping[str, Rule]] = MappingProxyType(
     {
-        "ppo": MappingProxyType(
-            {
-                **_COMMON,
-                "n_steps": _integer(1),
-                "n_epochs": _integer(1),
-                "gae_lambda": _number(0.0, 1.0),
-                "clip_range": _schedule(),
-                "clip_range_vf": _schedule(optional=True),
-                "normalize_advantage": _boolean,
-                "vf_coef": _number(0.0),
-                "max_grad_norm": _number(0.0, low_open=True),
-                "rollout_buffer_class": _null,
-                "rollout_buffer_kwargs": _mapping,
-                "target_kl": _number(0.0, low_open=True, optional=True),
-            }
+        "ppo": _PPO_RULES,
+        "sac": _SAC_RULES,
+        "tqc": MappingProxyType(
+            {**{k: v for k, v in _SAC_RULES.items() if k != "n_steps"}, "top_quantiles_to_drop_per_net": _integer(0)}
         ),
-        "sac": MappingProxyType(
-            {
-                **_COMMON,
-                "buffer_size": _integer(1),
-                "learning_starts": _integer(0),
-                "tau": _number(0.0, 1.0, low_open=True),
-                "train_freq": _train_freq,
-                "gradient_steps": _integer(1, also=(-1,)),
-                "action_noise": _null,
-                "replay_buffer_class": _null,
-                "replay_buffer_kwargs": _mapping,
-                "optimize_memory_usage": _boolean,
-                "n_steps": _integer(1),
-                "target_update_interval": _integer(1),
-                "target_entropy": _target_entropy,
-                "use_sde_at_warmup": _boolean,
-            }
-        ),
+        "ppo_lstm": MappingProxyType({k: v for k, v in _PPO_RULES.items() if k != "rollout_buffer_class"}),
     }
 )
 _NORMALIZE_RULES = MappingProxyType(
@@ -267,10 +382,9 @@ class TrainConfig:
     n_envs: environments in the batched VecEnv.
     normalize: VecNormalize keywords, or None for no normalisation.
     env_kwargs: keywords of ``gym.make("AtmoTether-v0", ...)``.
-    policy_kwargs: policy keywords as given (``activation_fn`` still a name).
+    policy_kwargs: policy keywords, read (``activation_fn`` the torch class's name, e.g. ``"Tanh"``).
     hyperparams: the algorithm's other keywords as given (schedules still strings).
-    altitude_potential, plate_potential: weights of the training-only reward shaping
-        (:mod:`agents.shaping`); 0: none.
+    wrappers: the ``vec_env_wrapper`` entries in order, ``(import path, keywords)``.
     raw: the config mapping as read, for saving beside a run.
     """
 
@@ -281,9 +395,18 @@ class TrainConfig:
     env_kwargs: dict[str, Any]
     policy_kwargs: dict[str, Any]
     hyperparams: dict[str, Any]
-    altitude_potential: float
-    plate_potential: float
+    wrappers: tuple[tuple[str, dict[str, Any]], ...]
     raw: dict[str, Any] = field(repr=False)
+
+    @property
+    def residual_scale(self) -> float | None:
+        """The correction bound of a residual policy (:mod:`agents.residual`), or None for a pure one."""
+        for path, kwargs in self.wrappers:
+            if path == RESIDUAL:
+                return float(
+                    kwargs.get("scale", inspect.signature(wrapper_class(RESIDUAL)).parameters["scale"].default)
+                )
+        return None
 
     def _default(self, key: str) -> Any:
         if key in self.hyperparams:
@@ -330,10 +453,45 @@ class TrainConfig:
                 out[key] = value
         policy_kwargs = dict(self.policy_kwargs)
         if "activation_fn" in policy_kwargs:
-            names = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}
-            policy_kwargs["activation_fn"] = names[policy_kwargs["activation_fn"]]
+            policy_kwargs["activation_fn"] = getattr(nn, policy_kwargs["activation_fn"])
         out["policy_kwargs"] = policy_kwargs
         return out
+
+
+def _check_wrappers(value: Any, gamma: float) -> tuple[tuple[str, dict[str, Any]], ...]:
+    """The zoo's ``vec_env_wrapper``: a name or ``{name: {keyword: value}}``, or a list of them."""
+    entries = value if isinstance(value, list) else [value]
+    out = []
+    for entry in entries:
+        if isinstance(entry, str):
+            path, kwargs = entry, {}
+        elif isinstance(entry, dict) and len(entry) == 1:
+            path, kwargs = next(iter(entry.items()))
+            kwargs = {} if kwargs is None else kwargs
+        else:
+            raise ConfigError(
+                f"vec_env_wrapper entry {entry!r} must be a wrapper's name or a mapping of one name to its keywords"
+            )
+        if path not in WRAPPERS:
+            raise ConfigError(f"vec_env_wrapper {path!r} is not one of {list(WRAPPERS)}")
+        if not isinstance(kwargs, dict):
+            raise ConfigError(f"vec_env_wrapper {path}: keywords {kwargs!r} must be a mapping")
+        known = [n for n in inspect.signature(wrapper_class(path)).parameters if n != "venv"]
+        unknown = sorted(set(kwargs) - set(known))
+        if unknown:
+            raise ConfigError(f"vec_env_wrapper {path}: unknown keyword(s) {unknown}; known: {known}")
+        for key, option in kwargs.items():
+            _number(optional=key == "max_error_km")(f"vec_env_wrapper {path}: {key}", option, "")
+        if path == SHAPING and kwargs.get("gamma", 0.99) != gamma:
+            raise ConfigError(
+                f"vec_env_wrapper {path}: gamma = {kwargs.get('gamma', 0.99)!r} must equal the algorithm's gamma "
+                f"({gamma!r}): potential-based shaping keeps the optimal policy only with the learner's discount"
+            )
+        out.append((path, dict(kwargs)))
+    paths = [p for p, _ in out]
+    if len(set(paths)) != len(paths):
+        raise ConfigError(f"vec_env_wrapper names a wrapper twice: {paths}")
+    return tuple(out)
 
 
 def _check_policy_kwargs(value: Any, algorithm: str) -> dict[str, Any]:
@@ -343,8 +501,13 @@ def _check_policy_kwargs(value: Any, algorithm: str) -> dict[str, Any]:
     unknown = sorted(set(value) - set(known))
     if unknown:
         raise ConfigError(f"unknown policy_kwargs key(s) {unknown} for {algorithm}; known: {list(known)}")
-    if "activation_fn" in value and value["activation_fn"] not in ACTIVATIONS:
-        raise ConfigError(f"policy_kwargs.activation_fn = {value['activation_fn']!r} is not one of {ACTIVATIONS}")
+    value = dict(value)
+    if "activation_fn" in value:
+        name = _activation(value["activation_fn"])
+        if name is None:
+            allowed = [*ACTIVATIONS, *(f"nn.{c}" for c in ACTIVATIONS.values())]
+            raise ConfigError(f"policy_kwargs.activation_fn = {value['activation_fn']!r} is not one of {allowed}")
+        value["activation_fn"] = name
     if "net_arch" in value:
         arch = value["net_arch"]
         keys = _NET_ARCH_KEYS[algorithm]
@@ -360,10 +523,13 @@ def _check_policy_kwargs(value: Any, algorithm: str) -> dict[str, Any]:
             )
     if "log_std_init" in value:
         _number()("policy_kwargs.log_std_init", value["log_std_init"], algorithm)
-    for key in ("ortho_init", "squash_output"):
+    for key in ("ortho_init", "squash_output", "shared_lstm", "enable_critic_lstm"):
         if key in value:
             _boolean(f"policy_kwargs.{key}", value[key], algorithm)
-    return dict(value)
+    for key in ("n_quantiles", "n_critics", "lstm_hidden_size", "n_lstm_layers"):
+        if key in value:
+            _integer(1)(f"policy_kwargs.{key}", value[key], algorithm)
+    return value
 
 
 def _check_normalize(value: Any, algorithm: str) -> dict[str, Any] | None:
@@ -421,9 +587,11 @@ def parse_config(raw: Any, algorithm: str) -> TrainConfig:
         raise ConfigError(f"unknown key(s) {unknown} for {algorithm}; known: {sorted({*_CONFIG_KEYS, *rules})}")
 
     n_timesteps = _check_n_timesteps(params.get("n_timesteps"))
-    policy = params.get("policy", "MlpPolicy")
-    if policy != "MlpPolicy":
-        raise ConfigError(f"policy = {policy!r}: only 'MlpPolicy' suits this environment's vector observation")
+    policy = params.get("policy", POLICIES[algorithm])
+    if policy != POLICIES[algorithm]:
+        raise ConfigError(
+            f"policy = {policy!r}: {algorithm} takes {POLICIES[algorithm]!r} (this environment's observation is a vector)"
+        )
     n_envs = params.get("n_envs", 1)
     _integer(1)("n_envs", n_envs, algorithm)
     normalize = _check_normalize(params.get("normalize", False), algorithm)
@@ -434,16 +602,16 @@ def parse_config(raw: Any, algorithm: str) -> TrainConfig:
         AtmoTetherConfig.from_kwargs(**env_kwargs)
     except (TypeError, ValueError) as err:
         raise ConfigError(f"env_kwargs: {err}") from None
-    policy_kwargs = _check_policy_kwargs(params.get("policy_kwargs") or {}, algorithm)
-    potentials = {}
-    for key in _PROJECT_KEYS:
-        value = params.get(key, 0.0)
-        _number(0.0)(key, value, algorithm)
-        potentials[key] = float(value)
+    policy_kwargs = params.get("policy_kwargs") or {}
+    if isinstance(policy_kwargs, str):
+        policy_kwargs = parse_policy_kwargs(policy_kwargs)
+    policy_kwargs = _check_policy_kwargs(policy_kwargs, algorithm)
     hyperparams = {k: v for k, v in params.items() if k not in _CONFIG_KEYS}
     for key, value in hyperparams.items():
         rules[key](key, value, algorithm)
     _check_cross(hyperparams, n_envs, algorithm)
+    gamma = hyperparams.get("gamma", inspect.signature(algorithm_class(algorithm).__init__).parameters["gamma"].default)
+    wrappers = _check_wrappers(params["vec_env_wrapper"], gamma) if params.get("vec_env_wrapper") else ()
     return TrainConfig(
         algorithm=algorithm,
         n_timesteps=n_timesteps,
@@ -452,7 +620,7 @@ def parse_config(raw: Any, algorithm: str) -> TrainConfig:
         env_kwargs=dict(env_kwargs),
         policy_kwargs=policy_kwargs,
         hyperparams=hyperparams,
-        **potentials,
+        wrappers=wrappers,
         raw=raw,
     )
 
@@ -500,11 +668,12 @@ def config_algorithm(path: str | Path, algorithm: str | None = None) -> str:
             raise ConfigError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
         return algorithm
     stem = Path(path).stem.lower()
-    if stem in ALGORITHMS:
-        return stem
+    matches = [a for a in ALGORITHMS if stem == a or stem.startswith(a + "_")]
+    if matches:
+        return max(matches, key=len)  # ppo_lstm_x is ppo_lstm's, not ppo's
     raise ConfigError(
-        f"cannot tell the algorithm of {path}: the zoo format does not say it, so pass it (--algo ppo or "
-        f"--algo sac on the command line) or name the file after it ({' or '.join(a + '.yaml' for a in ALGORITHMS)})"
+        f"cannot tell the algorithm of {path}: the zoo format does not say it, so pass it (--algo, one of "
+        f"{list(ALGORITHMS)}) or name the file after it (ppo.yaml, ppo_residual.yaml, ...)"
     )
 
 

@@ -52,8 +52,9 @@ class LQRAgent:
 
     Parameters
     ----------
-    env: an ``AtmoTether-v0`` environment, wrapped or not: single, Gymnasium vector or SB3 VecEnv; its
-        equilibrium, linearisation and control period define the design.
+    env: an ``AtmoTether-v0`` environment, wrapped or not: single, Gymnasium vector or SB3 VecEnv (or its
+        :class:`~tether_env.envs.atmotether.AtmoTetherTask`); its equilibrium, linearisation and control
+        period define the design.
     Q_slow, R_slow: slow-LQR weights on (R_p, theta_t, Rdot_p, phidot, thetadot_t), normalised units
         (default: ``DEFAULT_Q_SLOW`` and the paper's R).
     plate_frequency, plate_damping: the closed-loop plate poles, rad/s and -.
@@ -74,7 +75,7 @@ class LQRAgent:
         slew_per_s: float = 0.1,
         bulge_feedforward: bool = True,
     ) -> None:
-        task = getattr(getattr(env, "unwrapped", env), "task", None)
+        task = env if isinstance(env, AtmoTetherTask) else getattr(getattr(env, "unwrapped", env), "task", None)
         if not isinstance(task, AtmoTetherTask):
             raise ValueError(
                 f"LQRAgent needs an AtmoTether-v0 environment (single, vector or SB3 VecEnv), got {type(env).__name__}"

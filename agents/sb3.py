@@ -38,12 +38,13 @@ class SB3Agent:
     ----------
     model_dir: a model folder: ``model.zip``, ``config.yaml``, ``normalization.npz`` if the config
         normalises, and ``run.json`` unless ``algorithm`` is given.
-    algorithm: "ppo" or "sac"; read from the folder's ``run.json`` when not given.
+    algorithm: one of :data:`agents.config.ALGORITHMS`; read from the folder's ``run.json`` when not given.
     """
 
     def __init__(self, model_dir: str | Path, algorithm: str | None = None) -> None:
         folder = read_model_folder(model_dir, algorithm)
         self.algorithm = folder.algorithm
+        self.config = folder.config
         self.stats = folder.normalization
         try:
             self.model = algorithm_class(folder.algorithm).load(folder.model, device="cpu")
@@ -86,7 +87,30 @@ class SB3Agent:
             return slew_limited(action, observation, self.max_step), state
         return np.asarray(action, dtype=np.float32), state
 
+    def predict_raw(
+        self, observation: NDArray, state: Any = None, episode_start: NDArray | None = None, deterministic: bool = True
+    ) -> tuple[NDArray[np.float32], Any]:
+        """The policy's own actions on raw observations, before any slew limit (a residual policy's
+        corrections, :mod:`agents.residual`)."""
+        action, state = self.model.predict(
+            self.normalize(observation), state=state, episode_start=episode_start, deterministic=deterministic
+        )
+        return np.asarray(action, dtype=np.float32), state
+
     def command(self, observation: NDArray) -> NDArray[np.float32]:
         """The policy's deterministic lambda command before any slew limit, (..., 1)."""
         action, _ = self.model.predict(self.normalize(observation), deterministic=True)
         return np.asarray(action, dtype=np.float32)
+
+
+def load_policy_agent(model_dir: str | Path, env: Any, algorithm: str | None = None) -> Any:
+    """The agent of a model folder on ``env``: an :class:`SB3Agent`, or for a residual policy (its config
+    wraps :class:`agents.residual.ResidualLQR`) a :class:`agents.residual.ResidualAgent` on the LQR agent
+    designed from ``env``."""
+    agent = SB3Agent(model_dir, algorithm)
+    scale = agent.config.residual_scale
+    if scale is None:
+        return agent
+    from agents.residual import ResidualAgent
+
+    return ResidualAgent(agent, env, scale)

@@ -36,19 +36,32 @@ PLATE_RATE_SCALE = 0.5  # rad/s: the pitch rate that counts as one unit of plate
 class PotentialShaping(VecEnvWrapper):
     """Add the shaping term above to the rewards of an AtmoTether-v0 ``VecEnv`` (raw observations).
 
+    It is configured as a zoo ``vec_env_wrapper`` (``agents.shaping.PotentialShaping: {altitude: 100,
+    gamma: 0.999}``); the config checks that ``gamma`` is the learner's.
+
     Parameters
     ----------
     venv: the environments, observations not yet normalised.
     altitude: ``w_h``, the altitude term's potential at zero error, reward units (>= 0).
     plate: ``w_p``, the plate term's potential at rest, reward units (>= 0).
     gamma: the learner's discount factor, in (0, 1].
-    max_error_km: the altitude error where the altitude term reaches 0, km (the termination bound).
+    max_error_km: the altitude error where the altitude term reaches 0, km; None: the environment's
+        termination bound (``max_altitude_error_km``).
     """
 
-    def __init__(self, venv: VecEnv, altitude: float, plate: float, gamma: float, max_error_km: float) -> None:
-        check_range("altitude_potential", altitude, 0.0)
-        check_range("plate_potential", plate, 0.0)
+    def __init__(
+        self,
+        venv: VecEnv,
+        altitude: float = 0.0,
+        plate: float = 0.0,
+        gamma: float = 0.99,
+        max_error_km: float | None = None,
+    ) -> None:
+        check_range("altitude", altitude, 0.0)
+        check_range("plate", plate, 0.0)
         check_range("gamma", gamma, 0.0, 1.0, low_open=True)
+        if max_error_km is None:
+            max_error_km = venv.get_attr("task", indices=[0])[0].config.max_altitude_error_km
         check_range("max_error_km", max_error_km, 0.0, low_open=True)
         super().__init__(venv)
         self.altitude = float(altitude)

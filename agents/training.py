@@ -36,9 +36,9 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize, s
 
 from agents import runs
 from agents.cli import MissingFileError
-from agents.config import ConfigError, TrainConfig, algorithm_class
+from agents.config import POLICIES, SHAPING, ConfigError, TrainConfig, algorithm_class, wrapper_class
+from agents.residual import zero_initial_correction
 from agents.settings import TrainSettings
-from agents.shaping import PotentialShaping
 from tether_env.envs.sb3 import AtmoTetherSB3VecEnv, check_seed
 from tether_env.provenance import git_commit, package_versions
 
@@ -56,17 +56,11 @@ def make_env(cfg: TrainConfig, n_envs: int, seed: int, training: bool, normalize
     :param training: False for an evaluation env: no shaping term (the wrapper stays, with weight 0, since
         SB3 syncs the statistics by walking both wrapper chains side by side) and no reward normalisation.
     """
-    base = AtmoTetherSB3VecEnv(n_envs, **cfg.env_kwargs)
-    venv: VecEnv = VecMonitor(base)
-    if cfg.altitude_potential > 0 or cfg.plate_potential > 0:
-        scale = 1.0 if training else 0.0
-        venv = PotentialShaping(
-            venv,
-            scale * cfg.altitude_potential,
-            scale * cfg.plate_potential,
-            cfg.gamma,
-            base.task.config.max_altitude_error_km,
-        )
+    venv: VecEnv = VecMonitor(AtmoTetherSB3VecEnv(n_envs, **cfg.env_kwargs))
+    for path, kwargs in cfg.wrappers:  # in the config's order, below VecNormalize, as the zoo does
+        if path == SHAPING and not training:
+            kwargs = {**kwargs, "altitude": 0.0, "plate": 0.0}
+        venv = wrapper_class(path)(venv, **kwargs)
     venv.seed(seed)
     if normalize and cfg.normalize is not None:
         options = dict(cfg.normalize)
@@ -234,8 +228,16 @@ def start_run(
     kwargs = cfg.algorithm_kwargs()
     cls = algorithm_class(cfg.algorithm)
     model = cls(
-        "MlpPolicy", venv, seed=seed, device="cpu", verbose=0, tensorboard_log=str(run / runs.TENSORBOARD), **kwargs
+        POLICIES[cfg.algorithm],
+        venv,
+        seed=seed,
+        device="cpu",
+        verbose=0,
+        tensorboard_log=str(run / runs.TENSORBOARD),
+        **kwargs,
     )
+    if cfg.residual_scale is not None:
+        zero_initial_correction(model)  # the untrained residual policy is the LQR agent exactly
     try:
         run.mkdir(parents=True)  # only now: everything above has been checked
     except FileExistsError:

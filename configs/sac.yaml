@@ -1,14 +1,23 @@
-# SAC on AtmoTether-v0, rl-baselines3-zoo format (see agents/config.py for what is accepted).
-# Train: python -m scripts.train --config configs/sac.yaml --seed 0
+# SAC on AtmoTether-v0, in the rl-baselines3-zoo format: it trains unchanged with
+#   python -m rl_zoo3.train --algo sac --env AtmoTether-v0 --gym-packages tether_env --conf-file configs/sac.yaml
+# and with this project's trainer (atmotether train --config configs/sac.yaml --seed 0; agents/config.py).
 AtmoTether-v0:
-  n_timesteps: !!float 1.5e6
+  n_timesteps: !!float 2e5
   policy: MlpPolicy
   n_envs: 8
   normalize: {norm_obs: true, norm_reward: false}
-  # The LQR agent's slew limit (the agent keeps it), and the task as it was when the shipped model was
-  # trained: 1500 s episodes with the thrust held (the defaults are now whole orbits, bulge-tracking thrust).
-  env_kwargs: {action_rate_limit_per_s: 0.1, episode_duration_s: 1500.0, thrust_law: held}
-  altitude_potential: 100  # training-only potential-based shaping, agents/shaping.py
+  # The training distribution: as configs/ppo.yaml's.
+  env_kwargs:
+    altitude_offset_km: 20.0
+    density_scale_range: [0.7, 1.3]
+    bulge_amplitude_range: [0.0, 0.4]
+    r_cp_scale_range: [0.85, 1.15]
+    I_p_scale_range: [0.85, 1.15]
+    untrimmed_start_probability: 0.25
+    held_thrust_probability: 0.5
+    action_rate_limit_per_s: 0.1
+  vec_env_wrapper:
+    - agents.shaping.PotentialShaping: {altitude: 100, gamma: 0.995}  # training-only shaping
   learning_rate: lin_7.3e-4
   buffer_size: 300000
   batch_size: 256
@@ -18,4 +27,4 @@ AtmoTether-v0:
   train_freq: 1
   gradient_steps: 2
   ent_coef: auto
-  policy_kwargs: {net_arch: [128, 128]}
+  policy_kwargs: "dict(net_arch=[128, 128])"

@@ -4,7 +4,7 @@
     atmotether train --resume runs/ppo_s0 [--timesteps N]   # continue (and extend to N steps in all)
 
 (or ``python -m scripts.train ...`` in the repository). The algorithm is ``--algo``, or the config file's stem
-when that names one (``ppo.yaml``, ``sac.yaml``). A new run goes into ``OUT/<algo>_s<seed>``; the folder's
+when that names one (``ppo.yaml``, ``sac.yaml``). A new run goes into ``OUT/<config stem>_s<seed>``; the folder's
 contents are described in :mod:`agents.runs`, the training in :mod:`agents.training`. A resumed run keeps its
 evaluation and checkpoint frequencies. Ctrl-C saves a checkpoint. A mistake (a bad config or flag, a missing
 file, an existing run folder, one in use by another process) is one line on stderr and exit status 2.
@@ -63,6 +63,6 @@ def run(args: argparse.Namespace, command: str = "") -> Path:
     cfg = load_config(args.config, args.algo)
     if args.timesteps is not None:
         cfg = cfg.with_timesteps(args.timesteps)
-    run_dir = (args.out or Path("runs")) / f"{cfg.algorithm}_s{seed}"
+    run_dir = (args.out or Path("runs")) / f"{args.config.stem}_s{seed}"  # ppo_residual_s0 beside ppo_s0
     start_run(cfg, run_dir, seed, TrainSettings(**given), command, str(args.config), progress=not args.no_progress)
     return run_dir

@@ -118,6 +118,24 @@ not converted):
 |                                 |         | bulge_amplitude, bulge_apex_longitude_rad (the keywords and   |
 |                                 |         | reset options of those names set them) or thrust_law (the     |
 |                                 |         | keyword): those raise ``ValueError`` saying so                |
+| density_scale_range             | None    | domain randomisation: each episode's density scale drawn      |
+|                                 |         | uniformly in [low, high], within [0.5, 1.5]                   |
+| bulge_amplitude_range           | None    | each episode's bulge eps drawn in [low, high], within [0, 0.9] |
+| r_cp_scale_range                | None    | each episode's r_cp: the nominal times a factor drawn in      |
+|                                 |         | [low, high], within [0.5, 1.5]                                |
+| I_p_scale_range                 | None    | the same for I_p                                              |
+| untrimmed_start_probability     | 0       | fraction of episodes whose plate starts at the equilibrium    |
+|                                 |         | attitude (untrimmed, as in the paper's scenarios), [0, 1]     |
+| held_thrust_probability         | 0       | fraction of episodes with the thrust held (the others follow  |
+|                                 |         | the bulge), [0, 1]; needs thrust_law "bulge_tracking"         |
+
+**Domain randomisation.** The ``*_range`` and ``*_probability`` keywords draw the plant of each episode
+at reset, from ``self.np_random`` after the draws of the starting state (so that an unrandomised task's
+episodes do not change); a range is a pair ``[low, high]`` (a list or a tuple), and one outside its bounds,
+reversed, or set together with the fixed value it would draw (``bulge_amplitude``, a scenario,
+``plant_overrides`` of the same field) raises ``ValueError`` naming it. Training uses them so that the
+evaluation's stress suite (density +/-30%, bulge 0-40%, r_cp and I_p +/-15%) and the paper scenarios
+(untrimmed starts, thrust held) are in its distribution; reset options still override what is drawn.
 
 **Why the tether length is limited to [250, 340] km.** The reference controller is a linearised design
 (``agents.lqr``) and the range is where it is shown to hold: its success rate on the nominal suite over
@@ -261,6 +279,12 @@ class AtmoTetherConfig:
     action_rate_limit_per_s: float | None = None
     plant_overrides: dict[str, float] | None = None
     thrust_law: str | None = None
+    density_scale_range: tuple[float, float] | None = None
+    bulge_amplitude_range: tuple[float, float] | None = None
+    r_cp_scale_range: tuple[float, float] | None = None
+    I_p_scale_range: tuple[float, float] | None = None
+    untrimmed_start_probability: float = 0.0
+    held_thrust_probability: float = 0.0
 
     def __post_init__(self) -> None:
         if self.scenario is not None:
@@ -301,6 +325,34 @@ class AtmoTetherConfig:
             check_range("action_rate_limit_per_s", self.action_rate_limit_per_s, 0.0, low_open=True)
         if self.plant_overrides is not None:
             _check_overrides(self.plant_overrides, "plant_overrides")
+        self._check_randomization()
+
+    def _check_randomization(self) -> None:
+        for name, (low, high) in RANDOMIZATION_LIMITS.items():
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, _check_interval(name, value, low, high))
+        if self.bulge_amplitude_range is not None and (self.bulge_amplitude is not None or self.scenario is not None):
+            raise ValueError(
+                f"bulge_amplitude_range = {self.bulge_amplitude_range!r} draws each episode's bulge amplitude: do "
+                "not pass it with bulge_amplitude or a scenario"
+            )
+        for name, key in _RANDOMIZED_FIELDS.items():
+            if getattr(self, name) is not None and key in (self.plant_overrides or {}):
+                raise ValueError(f"plant_overrides[{key!r}] and {name} both set {key}: pass one of them")
+        for name in ("untrimmed_start_probability", "held_thrust_probability"):
+            check_range(name, getattr(self, name), 0.0, 1.0)
+        if self.held_thrust_probability > 0 and self.resolved("thrust_law") == "held":
+            raise ValueError(
+                f"held_thrust_probability = {self.held_thrust_probability!r} needs thrust_law = 'bulge_tracking' "
+                "(with the thrust always held there is nothing to draw)"
+            )
+
+    @property
+    def randomized(self) -> bool:
+        """Whether episodes draw any plant parameter, bulge amplitude, start trim or thrust law at reset."""
+        ranges = any(getattr(self, name) is not None for name in RANDOMIZATION_LIMITS)
+        return ranges or self.untrimmed_start_probability > 0 or self.held_thrust_probability > 0
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> AtmoTetherConfig:
@@ -333,6 +385,35 @@ _DEFAULTS = MappingProxyType(
 _SCENARIO_DEFAULTS = MappingProxyType(
     {"attitude_perturbation_rad": 0.0, "pitch_rate_perturbation_rad_s": 0.0, "thrust_law": "held"}
 )
+
+#: The domain-randomisation keywords and the bounds their ranges must lie in: the density scale (multiplies
+#: rho0), the bulge amplitude, and factors on the nominal r_cp and I_p.
+RANDOMIZATION_LIMITS = MappingProxyType(
+    {
+        "density_scale_range": (0.5, 1.5),
+        "bulge_amplitude_range": (0.0, 0.9),
+        "r_cp_scale_range": (0.5, 1.5),
+        "I_p_scale_range": (0.5, 1.5),
+    }
+)
+#: The plant field each range draws (r_cp and I_p as factors on their nominal values).
+_RANDOMIZED_FIELDS = MappingProxyType(
+    {"density_scale_range": "density_scale", "r_cp_scale_range": "r_cp", "I_p_scale_range": "I_p"}
+)
+
+
+def _check_interval(name: str, value: Any, low: float, high: float) -> tuple[float, float]:
+    """``(lo, hi)`` from a pair of real numbers with ``low <= lo <= hi <= high``, else ``ValueError`` naming
+    ``name``, the value and the allowed bounds."""
+    pair = tuple(value) if isinstance(value, (list, tuple)) else None
+    if pair is None or len(pair) != 2:
+        raise ValueError(f"{name} = {value!r} must be a range [low, high] of two numbers within [{low:g}, {high:g}]")
+    for bound, which in zip(pair, ("low", "high"), strict=True):
+        check_range(f"{name} {which} end", bound, low, high)
+    if pair[0] > pair[1]:
+        raise ValueError(f"{name} = {value!r}: the low end exceeds the high end (a range is [low, high])")
+    return float(pair[0]), float(pair[1])
+
 
 #: Time an episode allows for the recovery from its initial offset before the whole orbit it then holds:
 #: three times the 500 s the reference LQR needs to settle a +10 km offset.
@@ -430,7 +511,12 @@ class AtmoTetherTask:
         if c.bulge_apex_longitude_rad is not None:
             apex = c.bulge_apex_longitude_rad
         amplitude = c.resolved("bulge_amplitude")
-        overrides = c.plant_overrides or {}
+        overrides = dict(c.plant_overrides or {})
+        trim = not scenario
+        thrust_tracks_bulge = self.thrust_law == "bulge_tracking"
+        if c.randomized:
+            # Drawn after everything above, so that the episodes of an unrandomised task stay as they were.
+            amplitude, trim, thrust_tracks_bulge = self._draw_randomization(rng, amplitude, trim, overrides)
 
         if "altitude_offset_km" in options:
             offset = options["altitude_offset_km"]
@@ -447,10 +533,11 @@ class AtmoTetherTask:
 
         plant = self._plant_params if not overrides else pack_params(self.model.replace(**overrides))
         p = with_bulge(plant, float(amplitude), float(apex))
+        p[core.P_THRUST_TRACKS_BULGE] = 1.0 if thrust_tracks_bulge else 0.0
         u = self.inputs(eq.lam)
         x = eq.x.copy()
         x[R] += 1e3 * float(offset)
-        if not scenario:
+        if trim:
             # Trim the plate for the displaced altitude: a probe that drifted off its equilibrium altitude
             # would have pitched to balance there. (The paper's Fig. 10 scenario moves the altitude alone.)
             # High above the equilibrium, in the bulge's thin side, the air may be too thin for any pitch
@@ -466,6 +553,27 @@ class AtmoTetherTask:
         kernels.observe(x, self.lam_eq, p, self.x_eq, OBSERVATION_SCALE, STATE_BOUND, obs)
         q = float(core.dynamic_pressure(x, p))
         return EpisodeStart(x, u, p, obs, tension, q, float(amplitude))
+
+    def _draw_randomization(
+        self, rng: np.random.Generator, amplitude: float, trim: bool, overrides: dict[str, float]
+    ) -> tuple[float, bool, bool]:
+        """The domain randomisation's draws for one episode: the bulge amplitude, whether the plate starts
+        trimmed and whether the thrust tracks the bulge; the drawn plant fields go into ``overrides``."""
+        c, system = self.config, self.model.system
+        if c.bulge_amplitude_range is not None:
+            amplitude = rng.uniform(*c.bulge_amplitude_range)
+        if c.density_scale_range is not None:
+            overrides["density_scale"] = float(rng.uniform(*c.density_scale_range))
+        if c.r_cp_scale_range is not None:
+            overrides["r_cp"] = float(system.r_cp * rng.uniform(*c.r_cp_scale_range))
+        if c.I_p_scale_range is not None:
+            overrides["I_p"] = float(system.I_p * rng.uniform(*c.I_p_scale_range))
+        if c.untrimmed_start_probability > 0 and rng.uniform() < c.untrimmed_start_probability:
+            trim = False
+        tracks = self.thrust_law == "bulge_tracking"
+        if c.held_thrust_probability > 0 and rng.uniform() < c.held_thrust_probability:
+            tracks = False
+        return float(amplitude), trim, tracks
 
     def altitude_error_km(self, x: NDArray[np.float64]) -> float | NDArray[np.float64]:
         """dh, km, for a state (8,) or states (N, 8)."""

@@ -10,7 +10,10 @@ AtmoTether-v0:
     action_rate_limit_per_s: 0.1
     episode_duration_s: 1500.0
     thrust_law: held
-  altitude_potential: 100
+  vec_env_wrapper:
+  - agents.shaping.PotentialShaping:
+      altitude: 100
+      gamma: 0.999
   n_steps: 256
   batch_size: 2048
   n_epochs: 10
@@ -24,5 +27,5 @@ AtmoTether-v0:
     net_arch:
     - 64
     - 64
-    activation_fn: tanh
+    activation_fn: nn.Tanh
     log_std_init: -2.5

@@ -9,7 +9,10 @@ AtmoTether-v0:
     action_rate_limit_per_s: 0.1
     episode_duration_s: 1500.0
     thrust_law: held
-  altitude_potential: 100
+  vec_env_wrapper:
+  - agents.shaping.PotentialShaping:
+      altitude: 100
+      gamma: 0.995
   learning_rate: lin_7.3e-4
   buffer_size: 300000
   batch_size: 256
