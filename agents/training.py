@@ -194,6 +194,29 @@ def _learn(
     return model
 
 
+def build_model(cfg: TrainConfig, venv: VecEnv, seed: int, tensorboard_log: str | None = None) -> Any:
+    """A new, untrained model of ``cfg`` on ``venv`` (a residual policy's correction starts at exactly 0).
+
+    :param cfg: the validated config.
+    :param venv: the training environments (:func:`make_env`).
+    :param seed: the model's seed.
+    :param tensorboard_log: where SB3 writes its TensorBoard logs (None: nowhere).
+    """
+    cls = algorithm_class(cfg.algorithm)
+    model = cls(
+        POLICIES[cfg.algorithm],
+        venv,
+        seed=seed,
+        device="cpu",
+        verbose=0,
+        tensorboard_log=tensorboard_log,
+        **cfg.algorithm_kwargs(),
+    )
+    if cfg.residual_scale is not None:
+        zero_initial_correction(model)  # the untrained residual policy is the LQR agent exactly
+    return model
+
+
 def start_run(
     cfg: TrainConfig,
     run: str | Path,
@@ -225,19 +248,7 @@ def start_run(
     torch.set_num_threads(TORCH_THREADS)
     venv = make_env(cfg, cfg.n_envs, seed, training=True)
     eval_env = make_env(cfg, EVAL_ENVS, seed + EVAL_SEED_OFFSET, training=False)
-    kwargs = cfg.algorithm_kwargs()
-    cls = algorithm_class(cfg.algorithm)
-    model = cls(
-        POLICIES[cfg.algorithm],
-        venv,
-        seed=seed,
-        device="cpu",
-        verbose=0,
-        tensorboard_log=str(run / runs.TENSORBOARD),
-        **kwargs,
-    )
-    if cfg.residual_scale is not None:
-        zero_initial_correction(model)  # the untrained residual policy is the LQR agent exactly
+    model = build_model(cfg, venv, seed, str(run / runs.TENSORBOARD))
     try:
         run.mkdir(parents=True)  # only now: everything above has been checked
     except FileExistsError:
