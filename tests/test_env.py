@@ -153,6 +153,35 @@ def test_rate_limit():
         ({"scenario": "paper-fig11", "bulge_amplitude": 0.1}, r"fixes \['bulge_amplitude'\]", ValueError),
         ({"plant_overrides": {"rcp": 4.0}}, "unknown model parameter 'rcp'", ValueError),
         ({"plant_overrides": {"I_p": -1.0}}, "I_p = -1.0", ValueError),
+        (
+            {"density_scale_range": (1.3, 0.7)},
+            r"density_scale_range = \(1.3, 0.7\): the low end exceeds the high end",
+            ValueError,
+        ),
+        (
+            {"density_scale_range": [0.2, 1.0]},
+            r"density_scale_range low end = 0.2 is outside the allowed range \[0.5, 1.5\]",
+            ValueError,
+        ),
+        (
+            {"bulge_amplitude_range": [0.0, 1.0]},
+            r"bulge_amplitude_range high end = 1.0 is outside the allowed range \[0, 0.9\]",
+            ValueError,
+        ),
+        ({"r_cp_scale_range": 1.1}, r"r_cp_scale_range = 1.1 must be a range \[low, high\]", ValueError),
+        ({"I_p_scale_range": [0.9, 1.0, 1.1]}, r"I_p_scale_range = \[0.9, 1.0, 1.1\] must be a range", ValueError),
+        ({"I_p_scale_range": ["0.9", 1.1]}, r"I_p_scale_range low end = '0.9' is not a number", ValueError),
+        ({"density_scale_range": [0.9, math.nan]}, r"density_scale_range high end = nan", ValueError),
+        ({"bulge_amplitude_range": [0.0, 0.4], "bulge_amplitude": 0.1}, "do not pass it with", ValueError),
+        ({"bulge_amplitude_range": [0.0, 0.4], "scenario": "paper-fig11"}, "do not pass it with", ValueError),
+        (
+            {"density_scale_range": [0.8, 1.2], "plant_overrides": {"density_scale": 1.1}},
+            r"plant_overrides\['density_scale'\] and density_scale_range both set density_scale",
+            ValueError,
+        ),
+        ({"untrimmed_start_probability": 1.5}, r"untrimmed_start_probability = 1.5 is outside .*\[0, 1\]", ValueError),
+        ({"held_thrust_probability": -0.1}, r"held_thrust_probability = -0.1 is outside", ValueError),
+        ({"held_thrust_probability": 0.5, "thrust_law": "held"}, "needs thrust_law = 'bulge_tracking'", ValueError),
     ],
 )
 def test_bad_keywords_name_themselves(kwargs, pattern, error):
@@ -452,3 +481,87 @@ def test_memory_stays_flat_over_a_long_episode():
     assert history[0][0] == pytest.approx(info["time_s"] - (RENDER_HISTORY_STEPS - 1) * 0.5)
     frame = env.render()
     assert frame.shape == (480, 640, 3)
+
+
+RANDOMIZED = {
+    "density_scale_range": [0.7, 1.3],
+    "bulge_amplitude_range": (0.0, 0.4),
+    "r_cp_scale_range": (0.85, 1.15),
+    "I_p_scale_range": (0.85, 1.15),
+    "untrimmed_start_probability": 0.5,
+    "held_thrust_probability": 0.5,
+}
+
+
+def _plants(env, seeds):
+    """The packed plant parameters and the episode's bulge amplitude after each reset."""
+    out = []
+    for seed in seeds:
+        _, info = env.reset(seed=seed)
+        out.append((env.unwrapped._p.copy(), info["bulge_amplitude"], env.unwrapped._x.copy()))
+    return out
+
+
+def test_domain_randomization_draws_each_episode_within_its_ranges():
+    from tether_env.physics import core
+    from tether_env.physics.model import pack_params
+    from tether_env.physics.params import TetherModel
+
+    env = gym.make("AtmoTether-v0", **RANDOMIZED)
+    nominal = TetherModel().system
+    plants = _plants(env, range(40))
+    amplitudes = np.array([a for _, a, _ in plants])
+    assert np.all((amplitudes >= 0.0) & (amplitudes <= 0.4)) and np.ptp(amplitudes) > 0.2
+    tracks = np.array([p[core.P_THRUST_TRACKS_BULGE] for p, _, _ in plants])
+    assert 5 < tracks.sum() < 35  # both thrust laws occur
+    # Each episode's plant is the nominal one with its density, r_cp and I_p scaled within the ranges.
+    p0 = pack_params(TetherModel())
+    for index, (low, high) in ((core.P_RHO0, (0.7, 1.3)), (core.P_R_CP, (0.85, 1.15)), (core.P_I_P, (0.85, 1.15))):
+        ratios = np.array([p[index] / p0[index] for p, _, _ in plants])
+        assert np.all((ratios >= low - 1e-12) & (ratios <= high + 1e-12)), index
+        assert np.ptp(ratios) > 0.5 * (high - low), index
+    assert nominal.r_cp == p0[core.P_R_CP]
+    assert env.unwrapped.task.config.randomized
+    # Same seed, same plant; an unrandomised task's episodes are those it always had.
+    again = _plants(env, range(3))
+    for (p1, a1, x1), (p2, a2, x2) in zip(plants[:3], again, strict=True):
+        np.testing.assert_array_equal(p1, p2)
+        assert a1 == a2
+        np.testing.assert_array_equal(x1, x2)
+    plain = gym.make("AtmoTether-v0")
+    assert not plain.unwrapped.task.config.randomized
+
+
+def test_randomization_keeps_unrandomized_episodes_and_reset_options_win():
+    base = gym.make("AtmoTether-v0")
+    randomized = gym.make("AtmoTether-v0", density_scale_range=(0.7, 1.3))
+    _, a = base.reset(seed=7)
+    _, b = randomized.reset(seed=7)
+    # The starting state's draws come first, so the offset is the same; only the plant differs.
+    assert a["altitude_error_km"] == b["altitude_error_km"]
+    assert a["bulge_amplitude"] == b["bulge_amplitude"]
+    _, c = randomized.reset(seed=7, options={"plant_overrides": {"density_scale": 1.0}})
+    np.testing.assert_array_equal(randomized.unwrapped._p, base.unwrapped._p)
+    assert c["altitude_error_km"] == a["altitude_error_km"]
+
+
+def test_untrimmed_starts_keep_the_equilibrium_attitude():
+    trimmed = gym.make("AtmoTether-v0", attitude_perturbation_rad=0.0, pitch_rate_perturbation_rad_s=0.0)
+    still = {"attitude_perturbation_rad": 0.0, "pitch_rate_perturbation_rad_s": 0.0}
+    untrimmed = gym.make("AtmoTether-v0", **still, untrimmed_start_probability=1.0)
+    theta_eq = trimmed.unwrapped.equilibrium.x[atmotether.THETA_P]
+    trimmed.reset(seed=3, options={"altitude_offset_km": 10.0})
+    untrimmed.reset(seed=3, options={"altitude_offset_km": 10.0})
+    assert untrimmed.unwrapped._x[atmotether.THETA_P] == theta_eq
+    assert abs(trimmed.unwrapped._x[atmotether.THETA_P] - theta_eq) > 1e-3
+
+
+def test_randomized_vector_envs_match_the_single_env():
+    from tether_env.envs.sb3 import AtmoTetherSB3VecEnv
+
+    single = gym.make("AtmoTether-v0", **RANDOMIZED)
+    venv = AtmoTetherSB3VecEnv(2, **RANDOMIZED)
+    venv.seed(11)
+    venv.reset()
+    single.reset(seed=12)
+    np.testing.assert_array_equal(venv.batch.P[1, : single.unwrapped._p.size], single.unwrapped._p)
