@@ -79,6 +79,7 @@ WRAPPERS = MappingProxyType(
 )
 SHAPING = "agents.shaping.PotentialShaping"
 RESIDUAL = "agents.residual.ResidualLQR"
+_MOVED_KEYS = ("altitude_potential", "plate_potential")  # this project's keys before the zoo's vec_env_wrapper
 _RESERVED = ("env", "seed", "verbose", "tensorboard_log", "device", "_init_setup_model")
 
 
@@ -135,10 +136,21 @@ class _PolicyKwargsReader(ast.NodeVisitor):
         if isinstance(node, ast.Dict):
             if any(k is None for k in node.keys):
                 raise self.fail(node, "** is not allowed")
+            seen: set[str] = set()
+            for key in node.keys:
+                if not (isinstance(key, ast.Constant) and isinstance(key.value, str)):
+                    raise self.fail(key, "a key must be a string")
+                if key.value in seen:
+                    raise self.fail(key, "a key is given twice")
+                seen.add(key.value)
             return {self.value(k): self.value(v) for k, v in zip(node.keys, node.values, strict=True)}
         if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" and not node.args:
             if any(k.arg is None for k in node.keywords):
                 raise self.fail(node, "** is not allowed")
+            names = [k.arg for k in node.keywords]
+            for keyword in node.keywords:
+                if names.count(keyword.arg) > 1:
+                    raise self.fail(keyword, "a key is given twice")
             return {k.arg: self.value(k.value) for k in node.keywords}
         if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "nn":
             if node.attr in ACTIVATIONS.values():
@@ -162,8 +174,9 @@ def parse_policy_kwargs(text: str) -> dict[str, Any]:
     """
     try:
         tree = ast.parse(text.strip(), mode="eval")
-    except SyntaxError as err:
-        raise ConfigError(f"policy_kwargs = {text!r} is not a Python expression: {err.msg}") from None
+    except (SyntaxError, ValueError) as err:  # ValueError: a null byte
+        reason = err.msg if isinstance(err, SyntaxError) else str(err)
+        raise ConfigError(f"policy_kwargs = {text!r} is not a Python expression: {reason}") from None
     reader = _PolicyKwargsReader(text.strip())
     value = reader.value(tree.body)
     if not isinstance(value, dict):
@@ -271,6 +284,7 @@ def _positive_float(text: str) -> bool:
 
 
 _LEARNED_ENTROPY = ("sac", "tqc")
+_ON_POLICY = ("ppo", "ppo_lstm")
 
 
 def _ent_coef(key: str, value: Any, algorithm: str) -> None:
@@ -278,8 +292,8 @@ def _ent_coef(key: str, value: Any, algorithm: str) -> None:
     if isinstance(value, str):
         if algorithm not in _LEARNED_ENTROPY:
             raise ConfigError(
-                f"{key} = {value!r}: a learned entropy coefficient ('auto') is SAC's and TQC's only; {algorithm} takes a "
-                "number in [0, inf)"
+                f"{key} = {value!r}: a learned entropy coefficient ('auto') is SAC's and TQC's only; {algorithm} "
+                "takes a number in [0, inf)"
             )
         if value == "auto" or (value.startswith("auto_") and _positive_float(value[5:])):
             return
@@ -353,10 +367,24 @@ RULES: Mapping[str, Mapping[str, Rule]] = MappingProxyType(
     {
         "ppo": _PPO_RULES,
         "sac": _SAC_RULES,
-        "tqc": MappingProxyType(
-            {**{k: v for k, v in _SAC_RULES.items() if k != "n_steps"}, "top_quantiles_to_drop_per_net": _integer(0)}
+        "tqc": MappingProxyType({**_SAC_RULES, "top_quantiles_to_drop_per_net": _integer(0)}),
+        "ppo_lstm": MappingProxyType(
+            {k: v for k, v in _PPO_RULES.items() if k not in ("rollout_buffer_class", "rollout_buffer_kwargs")}
         ),
-        "ppo_lstm": MappingProxyType({k: v for k, v in _PPO_RULES.items() if k != "rollout_buffer_class"}),
+    }
+)
+#: The rule of every keyword of each :data:`WRAPPERS` entry (a test checks that none is missing).
+WRAPPER_RULES: Mapping[str, Mapping[str, Rule]] = MappingProxyType(
+    {
+        SHAPING: MappingProxyType(
+            {
+                "altitude": _number(0.0),
+                "plate": _number(0.0),
+                "gamma": _number(0.0, 1.0, low_open=True),
+                "max_error_km": _number(0.0, low_open=True, optional=True),
+            }
+        ),
+        RESIDUAL: MappingProxyType({"scale": _number(0.0, 2.0, low_open=True)}),
     }
 )
 _NORMALIZE_RULES = MappingProxyType(
@@ -377,7 +405,7 @@ class TrainConfig:
 
     Attributes
     ----------
-    algorithm: "ppo" or "sac".
+    algorithm: one of :data:`ALGORITHMS`.
     n_timesteps: the training budget, environment steps.
     n_envs: environments in the batched VecEnv.
     normalize: VecNormalize keywords, or None for no normalisation.
@@ -420,9 +448,9 @@ class TrainConfig:
 
     @property
     def rollout_steps(self) -> int:
-        """Environment steps between two updates: ``n_steps * n_envs`` (PPO), ``train_freq * n_envs`` (SAC).
-        Training stops only at their boundaries."""
-        if self.algorithm == "ppo":
+        """Environment steps between two updates: ``n_steps * n_envs`` (PPO, RecurrentPPO), ``train_freq *
+        n_envs`` (SAC, TQC). Training stops only at their boundaries."""
+        if self.algorithm in _ON_POLICY:
             return int(self._default("n_steps")) * self.n_envs
         freq = self._default("train_freq")
         return int(freq[0] if isinstance(freq, (list, tuple)) else freq) * self.n_envs
@@ -458,6 +486,11 @@ class TrainConfig:
         return out
 
 
+def _parameter_default(function: Callable[..., Any], name: str) -> Any:
+    parameter = inspect.signature(function).parameters.get(name)
+    return None if parameter is None else parameter.default
+
+
 def _check_wrappers(value: Any, gamma: float) -> tuple[tuple[str, dict[str, Any]], ...]:
     """The zoo's ``vec_env_wrapper``: a name or ``{name: {keyword: value}}``, or a list of them."""
     entries = value if isinstance(value, list) else [value]
@@ -481,10 +514,11 @@ def _check_wrappers(value: Any, gamma: float) -> tuple[tuple[str, dict[str, Any]
         if unknown:
             raise ConfigError(f"vec_env_wrapper {path}: unknown keyword(s) {unknown}; known: {known}")
         for key, option in kwargs.items():
-            _number(optional=key == "max_error_km")(f"vec_env_wrapper {path}: {key}", option, "")
-        if path == SHAPING and kwargs.get("gamma", 0.99) != gamma:
+            WRAPPER_RULES[path][key](f"vec_env_wrapper {path}: {key}", option, "")
+        shaping_gamma = kwargs.get("gamma", _parameter_default(wrapper_class(SHAPING), "gamma"))
+        if path == SHAPING and shaping_gamma != gamma:
             raise ConfigError(
-                f"vec_env_wrapper {path}: gamma = {kwargs.get('gamma', 0.99)!r} must equal the algorithm's gamma "
+                f"vec_env_wrapper {path}: gamma = {shaping_gamma!r} must equal the algorithm's gamma "
                 f"({gamma!r}): potential-based shaping keeps the optimal policy only with the learner's discount"
             )
         out.append((path, dict(kwargs)))
@@ -496,7 +530,7 @@ def _check_wrappers(value: Any, gamma: float) -> tuple[tuple[str, dict[str, Any]
 
 def _check_policy_kwargs(value: Any, algorithm: str) -> dict[str, Any]:
     if not isinstance(value, dict):
-        raise ConfigError(f"policy_kwargs = {value!r} must be a mapping (it is never evaluated as a string)")
+        raise ConfigError(f"policy_kwargs = {value!r} must be a mapping or the zoo's string 'dict(key=value, ...)'")
     known = POLICY_KWARGS[algorithm]
     unknown = sorted(set(value) - set(known))
     if unknown:
@@ -554,13 +588,17 @@ def _check_n_timesteps(value: Any) -> int:
 
 
 def _check_cross(params: dict[str, Any], n_envs: int, algorithm: str) -> None:
-    """What SB3 would otherwise assert with a traceback."""
-    if algorithm != "ppo" or not params.get("normalize_advantage", True):
+    """What SB3 would otherwise assert with a traceback (PPO) or turn into NaNs (RecurrentPPO)."""
+    if algorithm not in _ON_POLICY or not params.get("normalize_advantage", True):
         return
-    if params.get("batch_size", 64) < 2:
-        raise ConfigError(f"batch_size = {params['batch_size']!r} must be >= 2 for PPO's advantage normalisation")
-    if params.get("n_steps", 2048) * n_envs < 2:
-        raise ConfigError(f"n_steps * n_envs = {params.get('n_steps', 2048) * n_envs} must be >= 2 for PPO")
+    init = algorithm_class(algorithm).__init__
+    if params.get("batch_size", _parameter_default(init, "batch_size")) < 2:
+        raise ConfigError(
+            f"batch_size = {params['batch_size']!r} must be >= 2 for {algorithm}'s advantage normalisation"
+        )
+    n_steps = params.get("n_steps", _parameter_default(init, "n_steps"))
+    if n_steps * n_envs < 2:
+        raise ConfigError(f"n_steps * n_envs = {n_steps * n_envs} must be >= 2 for {algorithm}")
 
 
 def parse_config(raw: Any, algorithm: str) -> TrainConfig:
@@ -582,6 +620,12 @@ def parse_config(raw: Any, algorithm: str) -> TrainConfig:
     if reserved:
         raise ConfigError(f"{reserved} are set by the training script (--seed, --out), not by the config")
     rules = RULES[algorithm]
+    moved = sorted(set(params) & set(_MOVED_KEYS))
+    if moved:
+        raise ConfigError(
+            f"{moved}: the reward shaping's weights are keywords of a vec_env_wrapper entry now (the zoo's "
+            f"format): vec_env_wrapper: [{{{SHAPING}: {{altitude: 100, plate: 0, gamma: <the algorithm's gamma>}}}}]"
+        )
     unknown = sorted(set(params) - set(_CONFIG_KEYS) - set(rules))
     if unknown:
         raise ConfigError(f"unknown key(s) {unknown} for {algorithm}; known: {sorted({*_CONFIG_KEYS, *rules})}")
@@ -590,7 +634,8 @@ def parse_config(raw: Any, algorithm: str) -> TrainConfig:
     policy = params.get("policy", POLICIES[algorithm])
     if policy != POLICIES[algorithm]:
         raise ConfigError(
-            f"policy = {policy!r}: {algorithm} takes {POLICIES[algorithm]!r} (this environment's observation is a vector)"
+            f"policy = {policy!r}: {algorithm} takes {POLICIES[algorithm]!r} (this environment's observation is a "
+            "vector)"
         )
     n_envs = params.get("n_envs", 1)
     _integer(1)("n_envs", n_envs, algorithm)

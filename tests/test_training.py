@@ -7,6 +7,7 @@ import json
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,41 +15,67 @@ import yaml
 
 from agents import runs
 from agents.cli import MissingFileError, UserError, run_cli
-from agents.config import RULES, ConfigError, algorithm_class, load_config, parse_config
+from agents.config import (
+    ALGORITHMS,
+    POLICIES,
+    POLICY_KWARGS,
+    RESIDUAL,
+    RULES,
+    SHAPING,
+    WRAPPER_RULES,
+    WRAPPERS,
+    ConfigError,
+    algorithm_class,
+    config_algorithm,
+    load_config,
+    parse_config,
+    parse_policy_kwargs,
+    wrapper_class,
+)
 from agents.sb3 import SB3Agent
 from agents.shipping import validation_score
 from scripts import ship, train
 
 ENV = "AtmoTether-v0"
+#: The shipped configs (configs/<name>.yaml) and the algorithm each file's name gives.
+SHIPPED = {
+    "ppo": "ppo",
+    "ppo_residual": "ppo",
+    "ppo_lstm": "ppo_lstm",
+    "sac": "sac",
+    "sac_residual": "sac",
+    "tqc": "tqc",
+}
 
 
-def _raw(algorithm: str) -> dict:
-    return yaml.safe_load(open(f"configs/{algorithm}.yaml"))
+def _raw(name: str) -> dict:
+    """configs/<name>.yaml as read."""
+    return yaml.safe_load(open(f"configs/{name}.yaml"))
 
 
-def _tiny_config(tmp_path, algorithm: str, **changes) -> str:
-    raw = _raw(algorithm)
+def _tiny_config(tmp_path, name: str, **changes) -> str:
+    """configs/<name>.yaml with ``changes``, written to ``tmp_path/<name>.yaml`` (its algorithm from the name)."""
+    raw = _raw(name)
     raw[ENV].update(changes)
-    path = tmp_path / f"{algorithm}.yaml"
+    path = tmp_path / f"{name}.yaml"
     path.write_text(yaml.safe_dump(raw))
     return str(path)
 
 
+_TINY_ON_POLICY = {"n_envs": 4, "n_steps": 128, "batch_size": 256, "n_epochs": 2}
+_TINY_OFF_POLICY = {"n_envs": 2, "learning_starts": 200, "buffer_size": 5000, "batch_size": 64}
+_SHORT = {"env_kwargs": {"episode_duration_s": 100.0}}
 TINY = {
-    "ppo": {"n_envs": 4, "n_steps": 128, "batch_size": 256, "n_epochs": 2, "env_kwargs": {"episode_duration_s": 100.0}},
-    "sac": {
-        "n_envs": 2,
-        "learning_starts": 200,
-        "buffer_size": 5000,
-        "batch_size": 64,
-        "env_kwargs": {"episode_duration_s": 100.0},
-    },
+    "ppo": {**_TINY_ON_POLICY, **_SHORT},
+    "ppo_lstm": {**_TINY_ON_POLICY, **_SHORT},
+    "sac": {**_TINY_OFF_POLICY, **_SHORT},
+    "tqc": {**_TINY_OFF_POLICY, "gradient_steps": 1, **_SHORT},
 }
 FREQUENCIES = ["--eval-freq", "512", "--eval-episodes", "2", "--checkpoint-freq", "512", "--no-progress"]
 
 
-def _train(tmp_path, algorithm: str, out: str = "runs", timesteps: int = 1024, seed: int = 0, extra=FREQUENCIES):
-    cfg = _tiny_config(tmp_path, algorithm, **TINY[algorithm])
+def _train(tmp_path, name: str, out: str = "runs", timesteps: int = 1024, seed: int = 0, extra=FREQUENCIES):
+    cfg = _tiny_config(tmp_path, name, **TINY[name])
     argv = ["--config", cfg, "--out", str(tmp_path / out), "--timesteps", str(timesteps), "--seed", str(seed)]
     return train.main([*argv, *extra])
 
@@ -85,18 +112,37 @@ def _copy(run, tmp_path):
 # --- configs ---------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("algorithm", ["ppo", "sac"])
-def test_shipped_configs_validate(algorithm):
-    cfg = load_config(f"configs/{algorithm}.yaml")
-    assert cfg.algorithm == algorithm and cfg.n_timesteps > 0
-    assert callable(cfg.algorithm_kwargs()["learning_rate"])  # lin_ schedule resolved
+def test_the_shipped_configs_are_these():
+    assert sorted(p.stem for p in Path("configs").glob("*")) == sorted(SHIPPED)
+
+
+@pytest.mark.parametrize("name", sorted(SHIPPED))
+def test_every_shipped_config_loads(name):
+    import torch.nn as nn
+
+    cfg = load_config(f"configs/{name}.yaml")
+    assert cfg.algorithm == SHIPPED[name] and cfg.n_timesteps > 0
+    assert cfg.raw[ENV]["policy"] == POLICIES[cfg.algorithm]
+    kwargs = cfg.algorithm_kwargs()
+    assert callable(kwargs["learning_rate"])  # lin_ schedule resolved
+    assert kwargs["policy_kwargs"].get("activation_fn", nn.Tanh) in (nn.Tanh, nn.ReLU)  # the zoo's string, read
+    given = cfg.raw[ENV].get("policy_kwargs", {})
+    assert isinstance(given, str) or "activation_fn" not in given  # the zoo evaluates strings only: nn.X in one
+    paths = [path for path, _ in cfg.wrappers]
+    if SHAPING in paths:
+        assert dict(cfg.wrappers)[SHAPING]["gamma"] == cfg.gamma
+    assert (cfg.residual_scale is not None) == name.endswith("_residual") == (RESIDUAL in paths)
+    assert cfg.rollout_steps == cfg.n_envs * (cfg.raw[ENV]["n_steps"] if cfg.algorithm.startswith("ppo") else 1)
 
 
 @pytest.mark.parametrize(
     ("algorithm", "change", "pattern"),
     [
         ("ppo", {"n_stepz": 128}, r"unknown key\(s\) \['n_stepz'\]"),
-        ("ppo", {"policy_kwargs": "dict(net_arch=[64])"}, "must be a mapping"),
+        ("ppo", {"policy_kwargs": [64]}, r"policy_kwargs = \[64\] must be a mapping or the zoo's string"),
+        ("ppo", {"policy_kwargs": "dict(net_arch=[64, 0])"}, r"net_arch = \[64, 0\] must be a list of layer"),
+        ("ppo", {"policy_kwargs": "dict(activation_fn=nn.Softmax)"}, "not a literal or an allowed name"),
+        ("ppo", {"policy_kwargs": "dict(lstm_hidden_size=64)"}, r"unknown policy_kwargs key\(s\) \['lstm_hidden"),
         ("ppo", {"policy_kwargs": {"activation_fn": "swish"}}, "activation_fn = 'swish'"),
         ("ppo", {"policy_kwargs": {"features": 3}}, r"unknown policy_kwargs key\(s\) \['features'\]"),
         ("ppo", {"policy_kwargs": {"net_arch": [64, 0]}}, r"net_arch = \[64, 0\] must be a list of layer sizes"),
@@ -120,18 +166,28 @@ def test_shipped_configs_validate(algorithm):
         ("ppo", {"n_envs": 4.5}, "n_envs = 4.5 must be an integer >= 1"),
         ("ppo", {"n_steps": True}, "n_steps = True must be an integer >= 1"),
         ("ppo", {"batch_size": 0}, "batch_size = 0 must be an integer >= 1"),
-        ("ppo", {"batch_size": 1}, "batch_size = 1 must be >= 2 for PPO"),
+        ("ppo", {"batch_size": 1}, "batch_size = 1 must be >= 2 for ppo's advantage normalisation"),
         ("ppo", {"n_epochs": "10"}, "n_epochs = '10' must be an integer >= 1"),
         ("ppo", {"n_timesteps": float("inf")}, r"n_timesteps = inf must be a whole number of steps in \[1, inf\)"),
         ("ppo", {"n_timesteps": float("nan")}, "n_timesteps = nan must be a whole number"),
         ("ppo", {"n_timesteps": 0}, "n_timesteps = 0 must be a whole number"),
         ("ppo", {"n_timesteps": 1000.5}, "n_timesteps = 1000.5 must be a whole number"),
-        ("ppo", {"ent_coef": "auto"}, "ent_coef = 'auto': a learned entropy coefficient .* is SAC's only"),
+        ("ppo", {"ent_coef": "auto"}, "ent_coef = 'auto': a learned entropy coefficient .* is SAC's and TQC's only"),
         ("ppo", {"ent_coef": -0.1}, r"ent_coef = -0.1 must be a number in \[0, inf\)"),
         ("ppo", {"max_grad_norm": 0}, r"max_grad_norm = 0 must be a number in \(0, inf\)"),
         ("ppo", {"target_kl": 0}, r"target_kl = 0 must be a number in \(0, inf\) or null"),
         ("ppo", {"rollout_buffer_class": "RolloutBuffer"}, "only null is allowed"),
         ("ppo", {"policy": "CnnPolicy"}, "policy = 'CnnPolicy'"),
+        ("ppo", {"policy": "MlpLstmPolicy"}, "policy = 'MlpLstmPolicy': ppo takes 'MlpPolicy'"),
+        ("ppo", {"altitude_potential": 100.0}, r"\['altitude_potential'\]: .* keywords of a vec_env_wrapper entry"),
+        ("ppo_lstm", {"policy": "MlpPolicy"}, "policy = 'MlpPolicy': ppo_lstm takes 'MlpLstmPolicy'"),
+        ("ppo_lstm", {"rollout_buffer_kwargs": {}}, r"unknown key\(s\) \['rollout_buffer_kwargs'\] for ppo_lstm"),
+        ("ppo_lstm", {"batch_size": 1}, "batch_size = 1 must be >= 2 for ppo_lstm"),
+        ("ppo_lstm", {"n_steps": 1, "n_envs": 1}, "n_steps \\* n_envs = 1 must be >= 2 for ppo_lstm"),
+        ("ppo_lstm", {"ent_coef": "auto"}, "is SAC's and TQC's only; ppo_lstm takes a number"),
+        ("ppo_lstm", {"policy_kwargs": "dict(lstm_hidden_size=0)"}, "policy_kwargs.lstm_hidden_size = 0 must be an"),
+        ("ppo_lstm", {"policy_kwargs": "dict(shared_lstm=1)"}, "policy_kwargs.shared_lstm = 1 must be true or false"),
+        ("ppo_lstm", {"policy_kwargs": "dict(net_arch=dict(pi=[64], qf=[64]))"}, "with keys in \\('pi', 'vf'\\)"),
         ("sac", {"buffer_size": 0}, "buffer_size = 0 must be an integer >= 1"),
         ("sac", {"buffer_size": "3e5"}, "buffer_size = '3e5' must be an integer >= 1"),
         ("sac", {"learning_starts": -1}, "learning_starts = -1 must be an integer >= 0"),
@@ -142,6 +198,13 @@ def test_shipped_configs_validate(algorithm):
         ("sac", {"action_noise": "normal"}, "action_noise = 'normal': only null is allowed"),
         ("sac", {"policy_kwargs": {"ortho_init": True}}, r"unknown policy_kwargs key\(s\) \['ortho_init'\] for sac"),
         ("sac", {"n_epochs": 3}, r"unknown key\(s\) \['n_epochs'\] for sac"),
+        ("sac", {"policy_kwargs": "dict(n_quantiles=25)"}, r"unknown policy_kwargs key\(s\) \['n_quantiles'\] for sac"),
+        ("tqc", {"top_quantiles_to_drop_per_net": -1}, "top_quantiles_to_drop_per_net = -1 must be an integer >= 0"),
+        ("tqc", {"n_steps": 0}, "n_steps = 0 must be an integer >= 1"),
+        ("tqc", {"policy_kwargs": "dict(n_quantiles=0)"}, "policy_kwargs.n_quantiles = 0 must be an integer >= 1"),
+        ("tqc", {"policy_kwargs": "dict(n_critics=2.5)"}, "policy_kwargs.n_critics = 2.5 must be an integer >= 1"),
+        ("tqc", {"policy_kwargs": "dict(net_arch=dict(pi=[64], vf=[64]))"}, "with keys in \\('pi', 'qf'\\)"),
+        ("tqc", {"train_freq": [1, "episode"]}, "a frequency in episodes is not accepted"),
     ],
 )
 def test_config_errors_name_the_key_the_value_and_the_range(algorithm, change, pattern):
@@ -151,9 +214,10 @@ def test_config_errors_name_the_key_the_value_and_the_range(algorithm, change, p
         parse_config(raw, algorithm)
 
 
-@pytest.mark.parametrize("algorithm", ["ppo", "sac"])
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
 def test_every_constructor_keyword_has_a_rule(algorithm):
-    """A keyword SB3 adds in a new version is an error until it has a rule, never passed on unchecked."""
+    """A keyword SB3 or sb3-contrib adds in a new version is an error until it has a rule, never passed on
+    unchecked; and no rule lets through a keyword the constructor does not take."""
     import inspect
 
     params = set(inspect.signature(algorithm_class(algorithm).__init__).parameters)
@@ -161,11 +225,227 @@ def test_every_constructor_keyword_has_a_rule(algorithm):
     assert set(RULES[algorithm]) == params - reserved - {"policy_kwargs"}  # policy_kwargs: its own checks
 
 
-def test_sac_accepts_its_entropy_settings():
-    raw = _raw("sac")
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_every_policy_keyword_is_one_of_the_policy_classes(algorithm):
+    import inspect
+
+    policy = algorithm_class(algorithm).policy_aliases[POLICIES[algorithm]]
+    assert set(POLICY_KWARGS[algorithm]) <= set(inspect.signature(policy.__init__).parameters)
+
+
+@pytest.mark.parametrize("path", WRAPPERS)
+def test_every_wrapper_keyword_has_a_rule_and_the_zoo_finds_the_wrapper(path):
+    import importlib
+    import inspect
+
+    cls = wrapper_class(path)
+    assert set(WRAPPER_RULES[path]) == set(inspect.signature(cls).parameters) - {"venv"}
+    module, name = path.rsplit(".", 1)
+    assert getattr(importlib.import_module(module), name) is cls  # the zoo imports it by this path
+
+
+@pytest.mark.parametrize("algorithm", ["sac", "tqc"])
+def test_sac_and_tqc_accept_their_entropy_settings(algorithm):
+    raw = _raw(algorithm)
     raw[ENV].update(ent_coef="auto_0.1", target_entropy="auto", train_freq=[2, "step"], gradient_steps=-1)
-    cfg = parse_config(raw, "sac")
+    cfg = parse_config(raw, algorithm)
     assert cfg.rollout_steps == 2 * cfg.n_envs and cfg.algorithm_kwargs()["train_freq"] == (2, "step")
+
+
+@pytest.mark.parametrize(("name", "steps"), [("ppo", 32 * 256), ("ppo_lstm", 32 * 256), ("sac", 8), ("tqc", 8)])
+def test_rollout_steps_of_each_algorithm(name, steps):
+    cfg = load_config(f"configs/{name}.yaml")
+    assert cfg.rollout_steps == steps
+    assert cfg.timesteps_to_train(0) % steps == 0
+
+
+@pytest.mark.parametrize("algorithm", ["ppo", "ppo_lstm"])
+def test_on_policy_defaults_are_the_constructors(algorithm):
+    """n_steps and batch_size left out: the rollout is the algorithm's own default (RecurrentPPO: 128)."""
+    import inspect
+
+    raw = _raw(algorithm)
+    del raw[ENV]["n_steps"], raw[ENV]["batch_size"]
+    cfg = parse_config(raw, algorithm)
+    default = inspect.signature(algorithm_class(algorithm).__init__).parameters["n_steps"].default
+    assert cfg.rollout_steps == default * cfg.n_envs
+
+
+# --- policy_kwargs: the zoo's string, read and never evaluated ------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        (
+            "dict(net_arch=[64, 64], activation_fn=nn.Tanh, log_std_init=-2.5)",
+            {"net_arch": [64, 64], "activation_fn": "nn.Tanh", "log_std_init": -2.5},
+        ),
+        ("{'net_arch': [128, 128], 'activation_fn': nn.ReLU}", {"net_arch": [128, 128], "activation_fn": "nn.ReLU"}),
+        ("dict(net_arch=dict(pi=[64], vf=[32, 32]))", {"net_arch": {"pi": [64], "vf": [32, 32]}}),
+        ("{'net_arch': {'pi': [64], 'qf': [400, 300]}}", {"net_arch": {"pi": [64], "qf": [400, 300]}}),
+        ("dict(activation_fn=th.nn.Tanh)", {"activation_fn": "nn.Tanh"}),
+        ("dict(activation_fn=torch.nn.ReLU)", {"activation_fn": "nn.ReLU"}),
+        ("dict(activation_fn='tanh')", {"activation_fn": "tanh"}),
+        (
+            "dict(log_std_init=-1e-3, ortho_init=False, x=None, y=1.5e2, z=-3, t=(1, 2))",
+            {"log_std_init": -1e-3, "ortho_init": False, "x": None, "y": 150.0, "z": -3, "t": [1, 2]},
+        ),
+        ("  dict()  ", {}),
+        ("{}", {}),
+    ],
+)
+def test_policy_kwargs_strings_are_read(text, expected):
+    assert parse_policy_kwargs(text) == expected
+
+
+@pytest.mark.parametrize(
+    ("text", "why"),
+    [
+        ("__import__('os')", "not a literal or an allowed name"),
+        ("dict(a=__import__('os').system('true'))", "not a literal or an allowed name"),
+        ("os.system('true')", "not a literal or an allowed name"),
+        ("dict(activation_fn=os.system)", "not a literal or an allowed name"),
+        ("dict(activation_fn=nn.Linear)", "not a literal or an allowed name"),
+        ("dict(activation_fn=nn.Tanh.__class__)", "not a literal or an allowed name"),
+        ("dict(activation_fn=np.nn.Tanh)", "not a literal or an allowed name"),
+        ("dict(activation_fn=nn.Tanh())", "not a literal or an allowed name"),
+        ("dict(activation_fn=Tanh)", "not a literal or an allowed name"),
+        ("list([1])", "not a literal or an allowed name"),
+        ("dict([('net_arch', [64])])", "not a literal or an allowed name"),
+        ("dict(net_arch=list(range(3)))", "not a literal or an allowed name"),
+        ("dict(**kw)", r"\*\* is not allowed"),
+        ("{**kw}", r"\*\* is not allowed"),
+        ("dict(f=lambda: 0)", "not a literal or an allowed name"),
+        ("dict(s=f'{0}')", "not a literal or an allowed name"),
+        ("dict(n=1 + 2)", "not a literal or an allowed name"),
+        ("dict(n=-True)", "not a literal or an allowed name"),
+        ("dict(s={1, 2})", "not a literal or an allowed name"),
+        ("{1: 2}", "a key must be a string"),
+        ("{'a': 1, 'a': 2}", "a key is given twice"),
+        ("dict(a=1, a=2)", "a key is given twice"),
+        ("[64, 64]", "must be a mapping"),
+        ("dict(net_arch=[64, 64]", "is not a Python expression"),
+        ("import os", "is not a Python expression"),
+        ("dict(a=1)\x00", "is not a Python expression"),
+    ],
+)
+def test_policy_kwargs_strings_refuse_anything_but_literals(text, why):
+    with pytest.raises(ConfigError, match=f"^policy_kwargs = .*{why}"):
+        parse_policy_kwargs(text)
+
+
+def test_a_config_refuses_a_policy_kwargs_string_that_is_not_literal():
+    raw = _raw("ppo")
+    raw[ENV]["policy_kwargs"] = "dict(net_arch=[64], activation_fn=__import__('os').system('true'))"
+    with pytest.raises(ConfigError, match=r"^policy_kwargs = .*not a literal"):
+        parse_config(raw, "ppo")
+
+
+def test_policy_kwargs_string_and_mapping_give_the_same_policy():
+    import torch.nn as nn
+
+    string, mapping = _raw("ppo"), _raw("ppo")
+    mapping[ENV]["policy_kwargs"] = {"net_arch": [64, 64], "activation_fn": "tanh", "log_std_init": -2.5}
+    kwargs = [parse_config(raw, "ppo").algorithm_kwargs()["policy_kwargs"] for raw in (string, mapping)]
+    assert kwargs[0] == kwargs[1] == {"net_arch": [64, 64], "activation_fn": nn.Tanh, "log_std_init": -2.5}
+
+
+# --- vec_env_wrapper: the reward shaping and the residual action -----------------------------------------
+
+
+def _with_wrappers(name: str, wrappers) -> dict:
+    raw = _raw(name)
+    raw[ENV]["vec_env_wrapper"] = wrappers
+    return raw
+
+
+@pytest.mark.parametrize(
+    ("wrappers", "pattern"),
+    [
+        (["agents.shaping.Nope"], r"vec_env_wrapper 'agents.shaping.Nope' is not one of \['agents.shaping"),
+        ([{"stable_baselines3.common.vec_env.VecFrameStack": {"n_stack": 2}}], "VecFrameStack' is not one of"),
+        ([{"os.system": {"command": "true"}}], "vec_env_wrapper 'os.system' is not one of"),
+        ([{SHAPING: {"altitude": 1, "gamma": 0.999, "weight": 1}}], rf"{SHAPING}: unknown keyword\(s\) \['weight'\]"),
+        ([{RESIDUAL: {"scale": 0.2, "gain": 1}}], rf"{RESIDUAL}: unknown keyword\(s\) \['gain'\]"),
+        ([{SHAPING: {"altitude": "100", "gamma": 0.999}}], f"{SHAPING}: altitude = '100' must be a number"),
+        ([{SHAPING: {"altitude": True, "gamma": 0.999}}], f"{SHAPING}: altitude = True must be a number"),
+        ([{SHAPING: {"altitude": -1.0, "gamma": 0.999}}], rf"{SHAPING}: altitude = -1.0 must be a number in \[0, in"),
+        ([{SHAPING: {"plate": -5, "gamma": 0.999}}], rf"{SHAPING}: plate = -5 must be a number in \[0, inf\)"),
+        ([{SHAPING: {"gamma": [0.999]}}], rf"{SHAPING}: gamma = \[0.999\] must be a number"),
+        ([{SHAPING: {"gamma": 0.999, "max_error_km": 0}}], rf"{SHAPING}: max_error_km = 0 must be a number in \(0"),
+        ([{RESIDUAL: {"scale": 0}}], rf"{RESIDUAL}: scale = 0 must be a number in \(0, 2\]"),
+        ([{RESIDUAL: {"scale": 3.0}}], rf"{RESIDUAL}: scale = 3.0 must be a number in \(0, 2\]"),
+        ([{RESIDUAL: {"scale": "0.2"}}], rf"{RESIDUAL}: scale = '0.2' must be a number"),
+        ([{RESIDUAL: [0.2]}], rf"{RESIDUAL}: keywords \[0.2\] must be a mapping"),
+        ([{SHAPING: {"gamma": 0.99}}], rf"{SHAPING}: gamma = 0.99 must equal the algorithm's gamma \(0.999\)"),
+        ([{SHAPING: {"altitude": 100}}], rf"{SHAPING}: gamma = 0.99 must equal the algorithm's gamma \(0.999\)"),
+        ([SHAPING], rf"{SHAPING}: gamma = 0.99 must equal the algorithm's gamma"),
+        ([{SHAPING: {"gamma": 0.999}}, {SHAPING: {"gamma": 0.999}}], "names a wrapper twice"),
+        ([RESIDUAL, {RESIDUAL: {"scale": 0.1}}], "names a wrapper twice"),
+        ([{SHAPING: {"gamma": 0.999}, RESIDUAL: {}}], "must be a wrapper's name or a mapping of one name"),
+        ([3], "vec_env_wrapper entry 3 must be"),
+    ],
+)
+def test_vec_env_wrapper_errors_name_the_wrapper_and_the_keyword(wrappers, pattern):
+    with pytest.raises(ConfigError, match=pattern):
+        parse_config(_with_wrappers("ppo", wrappers), "ppo")
+
+
+def test_vec_env_wrapper_forms_the_zoo_reads():
+    """A list of names or {name: keywords}, or one entry on its own; keywords left out take the defaults."""
+    cfg = parse_config(_with_wrappers("ppo", RESIDUAL), "ppo")
+    assert cfg.wrappers == ((RESIDUAL, {}),) and cfg.residual_scale == 0.2
+    cfg = parse_config(_with_wrappers("ppo", {RESIDUAL: None}), "ppo")
+    assert cfg.wrappers == ((RESIDUAL, {}),)
+    order = [{SHAPING: {"plate": 50, "gamma": 0.999, "max_error_km": None}}, {RESIDUAL: {"scale": 0.5}}]
+    cfg = parse_config(_with_wrappers("ppo", order), "ppo")
+    assert [p for p, _ in cfg.wrappers] == [SHAPING, RESIDUAL] and cfg.residual_scale == 0.5
+    assert parse_config(_with_wrappers("ppo", []), "ppo").wrappers == ()
+    raw = _with_wrappers("ppo", [SHAPING])
+    del raw[ENV]["gamma"], raw[ENV]["normalize"]["gamma"]
+    assert parse_config(raw, "ppo").gamma == 0.99  # the shaping's default gamma is PPO's
+
+
+def test_shaping_reads_its_bound_from_the_environment():
+    from agents.shaping import PotentialShaping
+    from tether_env.envs.sb3 import AtmoTetherSB3VecEnv
+
+    venv = PotentialShaping(AtmoTetherSB3VecEnv(2, max_altitude_error_km=25.0), altitude=1.0)
+    assert venv.max_error_m == 25e3 and venv.gamma == 0.99 and venv.plate == 0.0
+
+
+# --- the algorithm of a config file ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("file", "algorithm"),
+    [
+        ("ppo.yaml", "ppo"),
+        ("ppo_residual.yaml", "ppo"),
+        ("ppo_lstm.yaml", "ppo_lstm"),
+        ("ppo_lstm_residual.yaml", "ppo_lstm"),
+        ("sac.yaml", "sac"),
+        ("sac_residual.yaml", "sac"),
+        ("tqc.yaml", "tqc"),
+        ("tqc_big.yml", "tqc"),
+        ("some/dir/PPO.yaml", "ppo"),
+    ],
+)
+def test_config_algorithm_from_the_file_stem(file, algorithm):
+    assert config_algorithm(file) == algorithm
+
+
+@pytest.mark.parametrize("file", ["a2c.yaml", "ppo2.yaml", "sacx.yaml", "my_ppo.yaml", "lstm.yaml", "config.yaml"])
+def test_config_algorithm_refuses_a_stem_that_names_none(file):
+    with pytest.raises(ConfigError, match=rf"cannot tell the algorithm of {file}: .*--algo"):
+        config_algorithm(file)
+
+
+def test_config_algorithm_given_wins_and_is_checked():
+    assert config_algorithm("ppo.yaml", "sac") == "sac"
+    with pytest.raises(ConfigError, match="algorithm = 'a2c' is not one of"):
+        config_algorithm("ppo.yaml", "a2c")
 
 
 def test_config_needs_the_env_id_at_the_top():
@@ -200,7 +480,7 @@ def test_any_file_name_with_the_algorithm_given(tmp_path):
     shutil.copy("configs/sac.yaml", path)
     assert load_config(path, "sac").algorithm == "sac"
     with pytest.raises(
-        ConfigError, match=r"cannot tell the algorithm .*--algo ppo or --algo sac.*ppo.yaml or sac.yaml"
+        ConfigError, match=r"cannot tell the algorithm .*pass it \(--algo, one of \['ppo', 'sac', 'tqc', 'ppo_lstm'\]\)"
     ):
         load_config(path)
     named_ppo = tmp_path / "ppo.yaml"
@@ -218,7 +498,7 @@ def test_a_missing_config_says_that_it_is_missing(tmp_path):
 # --- training --------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("algorithm", ["ppo", "sac"])
+@pytest.mark.parametrize("algorithm", ["ppo", "sac", "tqc", "ppo_lstm"])
 def test_tiny_training_run_saves_loads_and_predicts(tmp_path, algorithm):
     run = _train(tmp_path, algorithm)
     for name in ("model.zip", "normalization.npz", "config.yaml", "run.json", "learning_curve.csv"):
@@ -513,23 +793,26 @@ def test_shipped_models_load_and_act(name):
         if terminated or truncated:
             obs, _ = env.reset()
     assert np.std(actions) > 0.0  # it reacts to what it observes
-    shipped = yaml.safe_load((folder / "config.yaml").read_text())
-    assert shipped == _raw(name)  # the shipped model was trained from configs/<name>.yaml as it is
+    cfg = runs.read_model_folder(folder).config  # the config it was trained with, in today's format
+    assert json.loads((folder / "run.json").read_text())["timesteps_done"] == cfg.timesteps_to_train(0)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the shipped models predate the whole-orbit configs of dd646c8 (domain randomisation, no pinned "
+    "1,500 s held-thrust task): retrain and ship them, then remove this mark",
+)
+@pytest.mark.parametrize("name", ["ppo", "sac"])
+def test_shipped_models_were_trained_from_the_configs_as_they_are(name):
+    import agents
+
+    folder = agents.MODELS_DIR / name
+    assert yaml.safe_load((folder / "config.yaml").read_text()) == _raw(name)
     cfg = load_config(f"configs/{name}.yaml")
     assert json.loads((folder / "run.json").read_text())["timesteps_done"] == cfg.timesteps_to_train(0)
 
 
 # --- shaping and the slew limit --------------------------------------------------------------------------
-
-
-def test_altitude_potential_is_validated():
-    raw = _raw("ppo")
-    raw[ENV]["altitude_potential"] = -1.0
-    with pytest.raises(ConfigError, match=r"altitude_potential = -1.0 must be a number in \[0, inf\)"):
-        parse_config(raw, "ppo")
-    raw[ENV]["altitude_potential"] = "100"
-    with pytest.raises(ConfigError, match="altitude_potential = '100' must be a number"):
-        parse_config(raw, "ppo")
 
 
 @pytest.mark.parametrize("weight", [0.0, 50.0])
