@@ -554,6 +554,27 @@ def test_untrimmed_starts_keep_the_equilibrium_attitude():
     untrimmed.reset(seed=3, options={"altitude_offset_km": 10.0})
     assert untrimmed.unwrapped._x[atmotether.THETA_P] == theta_eq
     assert abs(trimmed.unwrapped._x[atmotether.THETA_P] - theta_eq) > 1e-3
+    # Below the equilibrium an untrimmed plate would slacken the tether at once: those starts stay trimmed.
+    for offset in (-20.0, -5.0):
+        trimmed.reset(seed=3, options={"altitude_offset_km": offset})
+        untrimmed.reset(seed=3, options={"altitude_offset_km": offset})
+        np.testing.assert_array_equal(untrimmed.unwrapped._x, trimmed.unwrapped._x)
+
+    # Untrimmed starts lose no episode before the controller can act that the trimmed ones would not lose
+    # (the deepest starts of a denser plant can slacken at once either way).
+    def lost_at_once(probability):
+        env = gym.make("AtmoTether-v0", **{**RANDOMIZED, "untrimmed_start_probability": probability})
+        lqr, lost = LQRAgent(env), set()
+        for seed in range(40):
+            obs, _ = env.reset(seed=seed)
+            for _ in range(4):
+                obs, _, terminated, _, _ = env.step(lqr.predict(obs)[0])
+                if terminated:
+                    lost.add(seed)
+                    break
+        return lost
+
+    assert lost_at_once(1.0) == lost_at_once(0.0)
 
 
 def test_randomized_vector_envs_match_the_single_env():

@@ -124,8 +124,10 @@ not converted):
 | r_cp_scale_range                | None    | each episode's r_cp: the nominal times a factor drawn in      |
 |                                 |         | [low, high], within [0.5, 1.5]                                |
 | I_p_scale_range                 | None    | the same for I_p                                              |
-| untrimmed_start_probability     | 0       | fraction of episodes whose plate starts at the equilibrium    |
-|                                 |         | attitude (untrimmed, as in the paper's scenarios), [0, 1]     |
+| untrimmed_start_probability     | 0       | fraction of the episodes starting above the equilibrium whose |
+|                                 |         | plate keeps the equilibrium attitude (untrimmed, as in the    |
+|                                 |         | paper's +10 km scenarios), [0, 1]; below it, untrimmed starts |
+|                                 |         | slacken the tether at once, so they are always trimmed        |
 | held_thrust_probability         | 0       | fraction of episodes with the thrust held (the others follow  |
 |                                 |         | the bulge), [0, 1]; needs thrust_law "bulge_tracking"         |
 
@@ -512,11 +514,11 @@ class AtmoTetherTask:
             apex = c.bulge_apex_longitude_rad
         amplitude = c.resolved("bulge_amplitude")
         overrides = dict(c.plant_overrides or {})
-        trim = not scenario
+        untrimmed = False
         thrust_tracks_bulge = self.thrust_law == "bulge_tracking"
         if c.randomized:
             # Drawn after everything above, so that the episodes of an unrandomised task stay as they were.
-            amplitude, trim, thrust_tracks_bulge = self._draw_randomization(rng, amplitude, trim, overrides)
+            amplitude, untrimmed, thrust_tracks_bulge = self._draw_randomization(rng, amplitude, overrides)
 
         if "altitude_offset_km" in options:
             offset = options["altitude_offset_km"]
@@ -531,6 +533,9 @@ class AtmoTetherTask:
             _check_overrides(options["plant_overrides"], "options['plant_overrides']")
             overrides = {**overrides, **options["plant_overrides"]}
 
+        # Only a start above the equilibrium can be untrimmed: below it, an untrimmed plate slackens the
+        # tether within a second whatever the controller does.
+        trim = not scenario and not (untrimmed and offset >= 0)
         plant = self._plant_params if not overrides else pack_params(self.model.replace(**overrides))
         p = with_bulge(plant, float(amplitude), float(apex))
         p[core.P_THRUST_TRACKS_BULGE] = 1.0 if thrust_tracks_bulge else 0.0
@@ -555,10 +560,10 @@ class AtmoTetherTask:
         return EpisodeStart(x, u, p, obs, tension, q, float(amplitude))
 
     def _draw_randomization(
-        self, rng: np.random.Generator, amplitude: float, trim: bool, overrides: dict[str, float]
+        self, rng: np.random.Generator, amplitude: float, overrides: dict[str, float]
     ) -> tuple[float, bool, bool]:
-        """The domain randomisation's draws for one episode: the bulge amplitude, whether the plate starts
-        trimmed and whether the thrust tracks the bulge; the drawn plant fields go into ``overrides``."""
+        """The domain randomisation's draws for one episode: the bulge amplitude, whether the start is to be
+        untrimmed and whether the thrust tracks the bulge; the drawn plant fields go into ``overrides``."""
         c, system = self.config, self.model.system
         if c.bulge_amplitude_range is not None:
             amplitude = rng.uniform(*c.bulge_amplitude_range)
@@ -568,12 +573,11 @@ class AtmoTetherTask:
             overrides["r_cp"] = float(system.r_cp * rng.uniform(*c.r_cp_scale_range))
         if c.I_p_scale_range is not None:
             overrides["I_p"] = float(system.I_p * rng.uniform(*c.I_p_scale_range))
-        if c.untrimmed_start_probability > 0 and rng.uniform() < c.untrimmed_start_probability:
-            trim = False
+        untrimmed = c.untrimmed_start_probability > 0 and rng.uniform() < c.untrimmed_start_probability
         tracks = self.thrust_law == "bulge_tracking"
         if c.held_thrust_probability > 0 and rng.uniform() < c.held_thrust_probability:
             tracks = False
-        return float(amplitude), trim, tracks
+        return float(amplitude), bool(untrimmed), tracks
 
     def altitude_error_km(self, x: NDArray[np.float64]) -> float | NDArray[np.float64]:
         """dh, km, for a state (8,) or states (N, 8)."""
