@@ -2,7 +2,7 @@
 #   python -m rl_zoo3.train --algo sac --env AtmoTether-v0 --gym-packages tether_env --conf-file configs/sac.yaml
 # and with this project's trainer (atmotether train --config configs/sac.yaml --seed 0; agents/config.py).
 AtmoTether-v0:
-  n_timesteps: !!float 2e5
+  n_timesteps: !!float 6e4
   policy: MlpPolicy
   n_envs: 8
   normalize: {norm_obs: true, norm_reward: false}
