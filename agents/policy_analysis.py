@@ -2,7 +2,9 @@
 learning curves.
 
 * :func:`policy_gain`: a policy's Jacobian at the equilibrium by central differences of its command (before
-  the agents' slew limit, which no linear law has) through its observation normalisation, written as an
+  the agents' slew limit, which no linear law has) through its observation normalisation (any agent with
+  ``command(obs)``: :class:`agents.sb3.SB3Agent`, and :class:`agents.residual.ResidualAgent`, whose command
+  is the whole residual controller's, LQR plus scaled correction), written as an
   equivalent gain ``K`` (``delta_lambda = -K dx``, SI state of Eq. 13), plus its sensitivity to the previous
   lambda (the observation's last entry) and its offset from trim at the equilibrium;
 * :func:`closed_loop_eigenvalues`: the closed loop that gain implies on the linear model sampled at the
@@ -35,13 +37,21 @@ from tether_env.envs.observation import COS_PSI, N_OBS, OBSERVATION_SCALE, PREVI
 from tether_env.physics.state import LAMBDA, N_LINEAR_STATE, STATE_NAMES
 
 FD_STEP = 1e-3  # finite-difference step, in observation units (the observation is of order one)
-LEARNED = ("ppo", "sac")
+#: The learned agents a shipped model folder can hold (``agents/models/<name>``).
+LEARNED = tuple(name for name in agents.AGENTS if name != "lqr")
+
+
+def shipped_agents() -> list[str]:
+    """The learned agents of :data:`LEARNED` that are shipped (``agents.MODELS_DIR / name / model.zip`` exists),
+    in that order."""
+    return [name for name in LEARNED if (agents.MODELS_DIR / name / "model.zip").exists()]
 
 
 def policy_gain(agent: Any, lam_eq: float) -> dict[str, Any]:
     """``K`` (7,), SI, the sensitivity to the previous lambda, and the offset from trim at the equilibrium.
 
-    :param agent: anything with ``command(obs)``, the agents' command before their slew limit.
+    :param agent: anything with ``command(obs)``, the agent's whole command before its slew limit (for a
+        residual agent the LQR's command plus the scaled correction).
     :param lam_eq: the equilibrium's lambda (the previous lambda of the observation).
     """
     base = np.zeros(N_OBS)
@@ -108,7 +118,7 @@ def compare_policies(names: Sequence[str], lqr_episodes: int = 100) -> dict[str,
     """The gains of the LQR agent, of each learned agent in ``names`` and of the paper's continuous LQR, the
     linear closed loops, and the LQR's mean return on ``lqr_episodes`` nominal episodes.
 
-    :param names: learned agents: ``ppo``, ``sac`` or ``LABEL=MODEL_DIR``, each with its own label.
+    :param names: learned agents: those of :data:`LEARNED` or ``LABEL=MODEL_DIR``, each with its own label.
     :return: ``{"lqr_nominal_mean_return", "gains": {label: ...}, "state", "learning_curves": {label: ...}}``;
         the learning curves are arrays (:func:`agents.runs.read_learning_curve`), left out of the JSON.
     """

@@ -115,3 +115,12 @@ class ResidualAgent:
         """The lambda for one observation (10,) or a batch (n, 10); ``state`` is the policy's (recurrent)."""
         correction, state = self.policy.predict_raw(observation, state, episode_start, deterministic)
         return residual_command(self.lqr, correction, observation, self.scale), state
+
+    def command(self, observation: NDArray) -> NDArray[np.float32]:
+        """The whole controller's deterministic lambda before the slew limit, (..., 1): the LQR agent's command
+        plus ``scale`` times the policy's correction (clipped to [-1, 1]), clipped to [-1, 1]."""
+        obs = np.asarray(observation, dtype=np.float64)
+        base = self.lqr.command(obs)
+        correction, _ = self.policy.predict_raw(observation, deterministic=True)
+        a = np.clip(np.asarray(correction, dtype=np.float64).reshape(base.shape), -1.0, 1.0)
+        return np.clip(base + self.scale * a, -1.0, 1.0).astype(np.float32)

@@ -1,11 +1,15 @@
 """Shipping a trained run as the package's model: choose among seeds, check, and replace atomically.
 
-:func:`choose_run` picks, among runs of one algorithm, the one whose last evaluations during training score
-highest (:func:`validation_score`: those episodes come from the training distribution on seeds of their own,
-never from the evaluation suites, so choosing by them does not tune on the numbers that get reported), and
-:func:`ship` copies its model folder (:mod:`agents.runs`) to ``agents/models/<algorithm>``: first to a
-staging folder beside it, which is loaded and run on AtmoTether-v0 (:func:`check_model`); only if that works
-does the staging folder take the old one's place. The final model is shipped, not the best checkpoint.
+:func:`choose_run` picks, among runs of one config (the same config stem and algorithm: the seeds of
+``configs/ppo_residual.yaml``), the one whose last evaluations during training score highest
+(:func:`validation_score`: those episodes come from the training distribution on seeds of their own, never
+from the evaluation suites, so choosing by them does not tune on the numbers that get reported), and
+:func:`ship` copies its model folder (:mod:`agents.runs`) to ``agents/models/<name>``
+(:func:`shipped_folder`), where ``name`` is one of :data:`agents.AGENTS` but the LQR: by default the runs'
+config stem (:func:`ship_name`), so that ``ppo_residual`` and ``ppo``, both PPO, ship side by side. The run
+goes first to a staging folder beside the target, which is loaded as the agent it will be (a residual policy
+on its LQR) and run on AtmoTether-v0 (:func:`check_model`); only if that works does the staging folder take
+the old one's place. The final model is shipped, not the best checkpoint.
 """
 
 from __future__ import annotations
@@ -20,8 +24,12 @@ import numpy as np
 
 import agents
 from agents.cli import UserError
-from agents.runs import copy_model_folder, learning_curve_returns, read_model_folder
+from agents.runs import copy_model_folder, learning_curve_returns, read_info, read_model_folder
 from tether_env import ENV_ID
+
+#: The names a model can be shipped as: every agent but the LQR, which is designed, not trained.
+SHIPPABLE = tuple(name for name in agents.AGENTS if name != "lqr")
+RESIDUAL_SUFFIX = "_residual"
 
 
 def validation_score(run: Path, last: int) -> float:
@@ -32,13 +40,22 @@ def validation_score(run: Path, last: int) -> float:
     return float(np.mean(returns[-last:]))
 
 
+def config_stem(run: Path) -> str:
+    """The stem of the config a run was trained from (``run.json``'s ``config``: ``configs/ppo_residual.yaml``
+    gives ``ppo_residual``); the run's algorithm when ``run.json`` does not name the file."""
+    info = read_info(Path(run))
+    path = info.get("config")
+    return Path(str(path)).stem if path else str(info["algorithm"])
+
+
 def check_model(folder: Path, algorithm: str, steps: int) -> None:
-    """Load the model folder and run it ``steps`` steps on AtmoTether-v0; a failure is a UserError."""
-    from agents.sb3 import SB3Agent
+    """Load the model folder as its agent (:func:`agents.sb3.load_policy_agent`: a residual policy on the LQR)
+    and run it ``steps`` steps on AtmoTether-v0; a failure is a UserError."""
+    from agents.sb3 import load_policy_agent
 
     try:
-        agent = SB3Agent(folder, algorithm)
         env = gym.make(ENV_ID)
+        agent = load_policy_agent(folder, env, algorithm)
         obs, _ = env.reset(seed=0)
         for _ in range(steps):
             action, _ = agent.predict(obs)
@@ -79,19 +96,66 @@ def ship(run: Path, target: Path, steps: int) -> None:
 
 
 def choose_run(runs: Sequence[Path], last: int = 10) -> tuple[Path, str, dict[Path, float]]:
-    """The best of ``runs`` (complete model folders of one algorithm) by :func:`validation_score`.
+    """The best of ``runs`` (complete model folders of one config: one config stem and one algorithm) by
+    :func:`validation_score`, the training-time evaluations only.
 
     :param last: evaluations averaged to choose among several runs.
-    :return: the run chosen, its algorithm, and every run's score.
+    :return: the run chosen, the runs' config stem, and every run's score.
+    :raises UserError: for an incomplete folder (naming the file), or runs of several configs (naming each
+        run's config stem and algorithm).
     """
     folders = [read_model_folder(run) for run in runs]  # each complete, or an error naming the file
-    algorithms = {folder.algorithm for folder in folders}
-    if len(algorithms) != 1:
-        raise UserError(f"the runs mix algorithms {sorted(algorithms)}: ship one algorithm at a time")
+    kinds = {Path(run): (config_stem(Path(run)), folder.algorithm) for run, folder in zip(runs, folders, strict=True)}
+    if len(set(kinds.values())) != 1:
+        named = ", ".join(f"{run} ({stem}, {algorithm})" for run, (stem, algorithm) in kinds.items())
+        raise UserError(
+            f"the runs mix algorithms or configs: {named}; ship the seeds of one config (config stem, algorithm) "
+            "at a time"
+        )
     scores = {Path(run): validation_score(Path(run), last) for run in runs}
-    return max(scores, key=scores.__getitem__), algorithms.pop(), scores
+    return max(scores, key=scores.__getitem__), next(iter(kinds.values()))[0], scores
 
 
-def shipped_folder(algorithm: str) -> Path:
-    """Where the model of ``algorithm`` is shipped: ``agents.MODELS_DIR / algorithm``."""
-    return agents.MODELS_DIR / algorithm
+def check_ship_name(name: str, algorithm: str, residual: bool, flag: str = "--as") -> None:
+    """A :class:`UserError` unless ``name`` is one of :data:`SHIPPABLE` and fits runs of ``algorithm``
+    (``ppo``, ``ppo_residual``: a PPO policy) that are residual policies or not as ``residual`` says (a name
+    ending ``_residual`` holds a residual policy, any other a policy that commands lambda itself)."""
+    if name not in SHIPPABLE:
+        raise UserError(
+            f"{flag} {name!r} is not an agent a model can be shipped as: choose one of {', '.join(SHIPPABLE)}"
+        )
+    named_residual = name.endswith(RESIDUAL_SUFFIX)
+    base = name.removesuffix(RESIDUAL_SUFFIX)
+    if base != algorithm or named_residual != residual:
+        kind = f"{'residual ' if residual else ''}{algorithm} policies"
+        fits = [
+            n
+            for n in SHIPPABLE
+            if n.removesuffix(RESIDUAL_SUFFIX) == algorithm and n.endswith(RESIDUAL_SUFFIX) == residual
+        ]
+        hint = f"ship them as {fits[0]}" if fits else f"none of {', '.join(SHIPPABLE)} holds them"
+        raise UserError(f"{flag} {name!r} does not fit the runs, which are {kind}: {hint}")
+
+
+def ship_name(runs: Sequence[Path], name: str | None = None) -> str:
+    """The name the runs ship as: ``name`` if given, else their config stem; checked by :func:`check_ship_name`
+    against the first run (:func:`choose_run` checks that they are all alike)."""
+    folder = read_model_folder(runs[0])
+    stem = config_stem(Path(runs[0]))
+    residual = folder.config.residual_scale is not None
+    if name is None:
+        if stem not in SHIPPABLE:
+            raise UserError(
+                f"the runs' config stem {stem!r} is not an agent a model can be shipped as: give --as NAME, "
+                f"one of {', '.join(SHIPPABLE)}"
+            )
+        name = stem
+    check_ship_name(name, folder.algorithm, residual)
+    return name
+
+
+def shipped_folder(name: str) -> Path:
+    """Where the model of agent ``name`` (one of :data:`SHIPPABLE`) is shipped: ``agents.MODELS_DIR / name``."""
+    if name not in SHIPPABLE:
+        raise UserError(f"agent {name!r} is not one a model can be shipped as: choose one of {', '.join(SHIPPABLE)}")
+    return agents.MODELS_DIR / name

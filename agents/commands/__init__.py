@@ -11,6 +11,7 @@ the command line, recorded in what it writes. The modules import only what their
 | evaluate  | :mod:`agents.runner`, :mod:`agents.report` (paired evaluation)   |
 | train     | :mod:`agents.training` (a run folder, :mod:`agents.runs`)        |
 | ship      | :mod:`agents.shipping` (a run into ``agents/models``)            |
+| seeds     | :mod:`agents.seeds` (many seeds beside the LQR, across-seed IQM)  |
 | compare   | :mod:`agents.policy_analysis` (learned policies against the LQR) |
 | benchmark | :mod:`tether_env.benchmark` (speeds against CartPole-v1)          |
 | feasibility | :mod:`agents.feasibility` (a lambda history where the LQR loses the probe) |

@@ -1,0 +1,390 @@
+"""Many seeds: the across-seed statistics (IQM, bootstrap interval), the seed choice by training-time
+evaluations, the tables, ``atmotether seeds`` end to end on tiny runs, ``atmotether ship --as`` and the
+residual agent's command in ``atmotether compare``."""
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from agents import seeds
+from agents.cli import MissingFileError, UserError, run_cli
+from agents.shipping import choose_run, config_stem, ship_name
+from scripts import seeds as seeds_script
+from scripts import ship
+
+ENV = "AtmoTether-v0"
+
+
+def _cli_error(main, argv, capsys) -> str:
+    """Run ``main`` as the command line does; the one line it printed (asserting exit status 2)."""
+    with pytest.raises(SystemExit) as exc:
+        run_cli(main, argv, prog="prog")
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("prog: error: ") and "Traceback" not in err, err
+    return err
+
+
+def _fake_run(root: Path, stem: str, seed: int, returns, wall_s=None, algorithm: str | None = None) -> Path:
+    """A synthetic finished run folder of ``configs/<stem>.yaml`` (without normalisation, so no statistics file)
+    whose ``model.zip`` is not a model: enough for everything that reads a folder without loading its policy."""
+    raw = yaml.safe_load(open(f"configs/{stem}.yaml"))
+    raw[ENV].pop("normalize", None)
+    run = root / f"{stem}_s{seed}"
+    run.mkdir(parents=True)
+    (run / "config.yaml").write_text(yaml.safe_dump(raw))
+    (run / "model.zip").write_bytes(b"not a model")
+    wall = np.linspace(60.0, 60.0 * len(returns), len(returns)) if wall_s is None else np.asarray(wall_s)
+    steps = 100_000 * np.arange(1, len(returns) + 1)
+    info = {
+        "algorithm": algorithm or stem.split("_")[0],
+        "seed": seed,
+        "config": f"configs/{stem}.yaml",
+        "wall_s": float(wall[-1]),
+        "timesteps_done": int(steps[-1]),
+    }
+    (run / "run.json").write_text(json.dumps(info))
+    with (run / "learning_curve.csv").open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["timesteps", "wall_s", "mean_eval_return", "std_eval_return"])
+        writer.writerows([int(t), float(w), float(r), 1.0] for t, w, r in zip(steps, wall, returns, strict=True))
+    return run
+
+
+# --- statistics across seeds -----------------------------------------------------------------------------
+
+
+def test_iqm_and_its_bootstrap_interval_on_known_numbers():
+    x = [1.0, 2.0, 3.0, 4.0, 100.0]
+    assert seeds.iqm(x) == pytest.approx(3.0)  # the middle three of five
+    lo, hi = seeds.iqm_interval(x)
+    assert lo <= 3.0 <= hi and hi < 100.0  # one diverged seed widens the interval but does not own it
+    assert seeds.iqm_interval(x) == (lo, hi)  # a fixed generator: reproducible
+    assert seeds.iqm([10.0, 11.0, 12.0, 30.0]) == pytest.approx(11.5)  # the middle two of four
+    assert seeds.iqm([1.0, 2.0, 6.0]) == pytest.approx(3.0)  # three: trims nothing, the mean
+    assert seeds.iqm_interval([5.0, 5.0, 5.0]) == (5.0, 5.0)  # percentile is defined where BCa is NaN
+    assert all(math.isnan(v) for v in seeds.iqm_interval([7.0]))  # one seed has no interval
+    assert math.isnan(seeds.iqm([]))
+
+
+def test_minutes_to_reach_a_level():
+    curve = {"wall_s": 60.0 * np.arange(1, 6), "mean_eval_return": np.array([1.0, 9.0, 2.0, 3.0, 11.0])}
+    assert seeds.minutes_to_reach(curve, 5.0, window=1) == pytest.approx(2.0)  # one lucky evaluation
+    assert seeds.minutes_to_reach(curve, 5.0) == pytest.approx(5.0)  # the mean of three: (2 + 3 + 11) / 3
+    assert seeds.minutes_to_reach(curve, 6.0) is None
+    assert seeds.minutes_to_reach(curve, math.nan) is None
+    assert seeds.minutes_to_reach({k: v[:2] for k, v in curve.items()}, 0.0) is None  # fewer than three
+
+
+def test_seed_runs_are_read_grouped_and_the_ship_choice_uses_training_evaluations_only(tmp_path):
+    root = tmp_path / "runs"
+    paths = [
+        _fake_run(root, "ppo_residual", 0, [1.0, 2.0, 9.0, 9.0]),
+        _fake_run(root, "ppo_residual", 1, [8.0, 8.0, 3.0, 4.0]),  # better early, worse at the end
+        _fake_run(root, "ppo", 0, [0.0, 1.0]),
+    ]
+    runs = seeds.read_seed_runs(paths, last=2)
+    expected = [("ppo_residual", 0, "ppo"), ("ppo_residual", 1, "ppo"), ("ppo", 0, "ppo")]
+    assert [(r.config, r.seed, r.algorithm) for r in runs] == expected
+    assert [r.validation_score for r in runs] == [9.0, 3.5, 0.5]
+    assert runs[0].timesteps == 400_000 and runs[0].wall_s == 240.0 and runs[0].label == "ppo_residual_s0"
+    assert list(seeds.group_by_config(runs)) == ["ppo_residual", "ppo"]
+    chosen, stem, scores = choose_run(paths[:2], last=2)
+    assert chosen == paths[0] and stem == "ppo_residual" and scores[paths[1]] == 3.5
+    assert choose_run(paths[:2], last=4)[0] == paths[1]  # by the mean of the last `last` evaluations
+    assert config_stem(paths[2]) == "ppo"
+
+
+def test_seed_runs_refuse_unfinished_duplicated_and_mixed_runs(tmp_path):
+    root = tmp_path / "runs"
+    done = _fake_run(root, "ppo", 0, [1.0])
+    unfinished = [_fake_run(root, "ppo", s, [1.0]) for s in (1, 2)]
+    for run in unfinished:
+        (run / "model.zip").unlink()
+    with pytest.raises(MissingFileError) as err:
+        seeds.read_seed_runs([done, *unfinished])
+    assert all(str(run) in str(err.value) for run in unfinished) and "not finished" in str(err.value)
+    again = _fake_run(tmp_path / "elsewhere", "ppo", 0, [2.0])
+    with pytest.raises(UserError, match="are both seed 0 of config ppo"):
+        seeds.read_seed_runs([done, again])
+    sac_named_ppo = _fake_run(tmp_path / "third", "ppo", 5, [2.0])
+    info = json.loads((sac_named_ppo / "run.json").read_text())
+    (sac_named_ppo / "config.yaml").write_text((_fake_run(tmp_path / "x", "sac", 0, [1.0]) / "config.yaml").read_text())
+    (sac_named_ppo / "run.json").write_text(json.dumps({**info, "algorithm": "sac"}))
+    with pytest.raises(UserError, match=r"the runs of config ppo mix algorithms \['ppo', 'sac'\]"):
+        seeds.read_seed_runs([done, sac_named_ppo])
+
+
+def _rows(config: str, returns, diffs, ci_low=None):
+    return [
+        {
+            "config": config,
+            "seed": s,
+            "run": f"runs/{config}_s{s}",
+            "algorithm": "ppo",
+            "timesteps": 3_000_000,
+            "wall_s": 1200.0 + s,
+            "validation_score": float(s),
+            "n_episodes": 100,
+            "mean_return": r,
+            "mean_return_ci95": [r - 10.0, r + 10.0],
+            "success_rate": 0.9,
+            "paired_difference_vs_lqr": d,
+            "paired_difference_vs_lqr_ci95": [d - 1.0 if ci_low is None else ci_low, d + 1.0],
+        }
+        for s, (r, d) in enumerate(zip(returns, diffs, strict=True))
+    ]
+
+
+def test_config_summary_and_the_markdown_tables():
+    rows = _rows("ppo_residual", [1.0, 2.0, 3.0, 4.0, 100.0], [10.0, 20.0, 30.0, 40.0, -500.0]) + _rows(
+        "sac", [7.0], [-3.0]
+    )
+    shipped = {
+        "ppo_residual": {"seed": 3, "run": "runs/ppo_residual_s3", "validation_score": 3.0},
+        "sac": {"seed": 0, "run": "runs/sac_s0", "validation_score": 0.0},
+    }
+    lqr = {"n_episodes": 100, "mean_return": 5.0, "mean_return_ci95": [4.0, 6.0], "success_rate": 1.0}
+    curves = {
+        row["run"]: {
+            "wall_s": np.array([600.0, 1200.0, 1800.0, 2400.0]),
+            "mean_eval_return": np.array([0.0, 0.0, 0.0, 18.0 * (row["seed"] % 2)]),  # seeds 1, 3 reach 6 at 40 min
+        }
+        for row in rows
+    }
+    summary = seeds.config_summary(rows, shipped, lqr, {"ppo_residual": 6.0, "sac": math.nan}, curves)
+    s = summary["ppo_residual"]
+    assert s["n_seeds"] == 5 and s["seeds"] == [0, 1, 2, 3, 4]
+    assert s["iqm_mean_return"] == pytest.approx(3.0) and s["iqm_paired_difference_vs_lqr"] == pytest.approx(20.0)
+    lo, hi = s["iqm_mean_return_ci95"]
+    assert lo <= 3.0 <= hi < 100.0
+    assert s["seeds_better_than_lqr"] == 4 and s["seeds_worse_than_lqr"] == 1
+    assert s["minutes_to_lqr_training_level"] == [None, 40.0, None, 40.0, None]
+    assert s["seeds_at_lqr_training_level_within_budget"] == 0  # 40 min is past the 30-minute budget
+    assert s["shipped_seed"] == 3
+    assert all(math.isnan(v) for v in summary["sac"]["iqm_mean_return_ci95"])  # one seed has no interval
+    assert summary["sac"]["seeds_at_lqr_training_level_within_budget"] is None  # no line measured
+    report = {"suite": "nominal", "last": 10, "lqr": lqr, "runs": rows, "configs": summary}
+    md = seeds.seeds_markdown(report)
+    assert "| ppo_residual | 5 | 3 [" in md and "| 20 [" in md and "| 4 / 1 of 5 | 6 | 0 of 5 | 3 |" in md
+    assert "| sac | 1 | 7 n/a | -3 n/a | 0 / 1 of 1 | n/a | n/a | 0 |" in md
+    assert "| ppo_residual | 3 | 3.00M | 20.1 | 3 | 4 [-6, 14] | 90% | 40 [39, 41] | 40.0 | yes |" in md
+    assert "| ppo_residual | 2 | 3.00M | 20.0 | 2 | 3 [-7, 13] | 90% | 30 [29, 31] | not reached |  |" in md
+    assert (
+        sum(line.startswith("|---|") for line in md.splitlines()) == 2
+    )  # two tables, a README can include them as they are
+    assert "nominal suite (100 episodes" in md and "LQR mean return 5" in md
+
+
+def test_the_command_knows_the_suites():
+    from agents.commands import seeds as command
+    from agents.evaluation import SUITES
+
+    assert command.SUITES == SUITES
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["{run}", "--suite", "hard"], "argument --suite: invalid choice: 'hard'"),
+        (["{run}", "--episodes", "0"], "--episodes 0 must be at least 1"),
+        (["{run}", "--workers", "0"], "--workers 0 must be at least 1"),
+        (["{run}", "--seed", "-1"], "--seed -1 must be an integer >= 0"),
+        (["{run}", "--last", "0"], "--last 0 must be at least 1"),
+        (["{run}", "--lqr-episodes", "-1"], "--lqr-episodes -1 must be at least 0"),
+        (["{tmp}/nowhere"], "model folder .*nowhere does not exist"),
+        (["{unfinished}"], "model.zip is missing .*leave out runs that are not finished"),
+    ],
+)
+def test_seeds_mistakes_are_one_line(tmp_path, capsys, argv, message):
+    import re
+
+    run = _fake_run(tmp_path / "runs", "ppo", 0, [1.0])
+    unfinished = _fake_run(tmp_path / "runs", "ppo", 1, [1.0])
+    (unfinished / "model.zip").unlink()
+    out = tmp_path / "out"
+    argv = [a.format(tmp=tmp_path, run=run, unfinished=unfinished) for a in argv]
+    assert re.search(message, _cli_error(seeds_script.main, [*argv, "--out", str(out)], capsys))
+    assert not out.exists()
+
+
+# --- ship --as -------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("stem", "extra", "message"),
+    [
+        ("ppo", ["--as", "lqr"], "--as 'lqr' is not an agent a model can be shipped as: choose one of ppo, sac"),
+        ("ppo", ["--as", "dqn"], "--as 'dqn' is not an agent a model can be shipped as"),
+        ("ppo", ["--as", "sac"], "--as 'sac' does not fit the runs, which are ppo policies: ship them as ppo"),
+        ("ppo_residual", ["--as", "ppo"], "which are residual ppo policies: ship them as ppo_residual"),
+        ("sac", ["--as", "sac_residual"], "which are sac policies: ship them as sac"),
+        ("ppo_lstm", [], "config stem 'ppo_lstm' is not an agent a model can be shipped as: give --as NAME"),
+    ],
+)
+def test_ship_as_refuses_names_that_do_not_fit(tmp_path, monkeypatch, capsys, stem, extra, message):
+    import agents
+
+    monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
+    run = _fake_run(tmp_path / "runs", stem, 0, [1.0], algorithm="ppo_lstm" if stem == "ppo_lstm" else None)
+    assert message in _cli_error(ship.main, [str(run), *extra], capsys)
+    assert not (tmp_path / "models").exists()
+
+
+def test_ship_refuses_runs_of_several_configs_naming_them(tmp_path, monkeypatch, capsys):
+    import agents
+
+    monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
+    a = _fake_run(tmp_path / "runs", "ppo", 0, [1.0])
+    b = _fake_run(tmp_path / "runs", "ppo_residual", 1, [2.0])  # the same algorithm, another config
+    message = _cli_error(ship.main, [str(a), str(b)], capsys)
+    assert "mix algorithms or configs" in message and f"{a} (ppo, ppo)" in message
+    assert f"{b} (ppo_residual, ppo)" in message
+    assert not (tmp_path / "models").exists()
+
+
+def test_ship_name_defaults_to_the_config_stem(tmp_path):
+    assert ship_name([_fake_run(tmp_path, "ppo_residual", 0, [1.0])]) == "ppo_residual"
+    assert ship_name([_fake_run(tmp_path, "sac_residual", 0, [1.0])]) == "sac_residual"
+    assert ship_name([_fake_run(tmp_path, "tqc", 0, [1.0])]) == "tqc"
+
+
+# --- the residual agent's command ------------------------------------------------------------------------
+
+
+class _LinearCorrection:
+    """A stand-in policy whose correction is ``w @ obs`` (``w = 0``: no correction)."""
+
+    def __init__(self, w):
+        self.w = np.asarray(w, dtype=np.float64)
+
+    def predict_raw(self, observation, state=None, episode_start=None, deterministic=True):
+        obs = np.asarray(observation, dtype=np.float64)
+        return (obs @ self.w)[..., None].astype(np.float32), state
+
+
+def test_a_residual_agents_command_and_gain_are_the_whole_controllers():
+    import gymnasium as gym
+
+    from agents.lqr import LQRAgent
+    from agents.policy_analysis import policy_gain
+    from agents.residual import ResidualAgent, residual_command
+
+    env = gym.make(ENV)
+    task = env.unwrapped.task
+    lqr = LQRAgent(env)
+    zero = ResidualAgent(_LinearCorrection(np.zeros(10)), env, 0.2)
+    assert policy_gain(zero, task.lam_eq) == policy_gain(lqr, task.lam_eq)  # no correction: exactly the LQR
+    w = np.zeros(10)
+    w[0] = 0.5  # a correction on the first observation entry
+    agent = ResidualAgent(_LinearCorrection(w), env, 0.2)
+    obs = np.stack([env.reset(seed=s)[0] for s in range(5)])
+    expected = np.clip(lqr.command(obs) + 0.2 * np.clip(obs @ w, -1, 1)[:, None], -1, 1)
+    np.testing.assert_allclose(agent.command(obs), expected, atol=1e-6)
+    np.testing.assert_allclose(agent.predict(obs)[0], residual_command(lqr, obs @ w, obs, 0.2), atol=1e-6)
+    gain, reference = policy_gain(agent, task.lam_eq), policy_gain(lqr, task.lam_eq)
+    from tether_env.envs.observation import OBSERVATION_SCALE
+
+    assert gain["K"][0] == pytest.approx(reference["K"][0] - 0.2 * 0.5 / OBSERVATION_SCALE[0], rel=1e-3)
+    assert gain["K"][1:] == pytest.approx(reference["K"][1:], rel=1e-6, abs=1e-12)
+
+
+# --- end to end on tiny real runs ------------------------------------------------------------------------
+
+TINY = {"n_envs": 4, "n_steps": 128, "batch_size": 256, "n_epochs": 2}
+
+
+def _tiny_run(root: Path, stem: str, seed: int) -> Path:
+    """A real 2-rollout PPO run (1024 steps, 100-s episodes) of ``configs/<stem>.yaml``, in ``root/runs``."""
+    from agents.config import load_config
+    from agents.settings import TrainSettings
+    from agents.training import start_run
+
+    raw = yaml.safe_load(open(f"configs/{stem}.yaml"))
+    raw[ENV].update(TINY)
+    raw[ENV]["env_kwargs"]["episode_duration_s"] = 100.0
+    path = root / f"{stem}.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    run = root / "runs" / f"{stem}_s{seed}"
+    settings = TrainSettings(eval_freq=512, eval_episodes=2, checkpoint_freq=512)
+    start_run(load_config(path).with_timesteps(1024), run, seed, settings, "", str(path), progress=False)
+    return run
+
+
+@pytest.fixture(scope="module")
+def tiny_runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("tiny")
+    return [_tiny_run(root, "ppo_residual", 0), _tiny_run(root, "ppo_residual", 1), _tiny_run(root, "ppo", 0)]
+
+
+def _short_episodes(monkeypatch, duration_s: float = 200.0) -> None:
+    """The suites' episodes as they are but ``duration_s`` long (their seeds, initial states and phases kept), so
+    that the command runs end to end in seconds; the runner makes each episode's environment from them."""
+    from dataclasses import replace
+
+    from agents import evaluation, runner
+
+    def short(*args, **kwargs):
+        specs = evaluation.suite_episodes(*args, **kwargs)
+        return [replace(spec, env_kwargs={**spec.env_kwargs, "episode_duration_s": duration_s}) for spec in specs]
+
+    monkeypatch.setattr(runner, "suite_episodes", short)
+
+
+def test_seeds_end_to_end_on_tiny_runs(tmp_path, monkeypatch, tiny_runs, capsys):
+    _short_episodes(monkeypatch)
+    out = tmp_path / "seeds"
+    argv = [*map(str, tiny_runs), "--out", str(out), "--suite", "nominal", "--episodes", "2", "--lqr-episodes", "4"]
+    report = seeds_script.main([*argv, "--no-progress"])
+    assert sorted(p.name for p in out.iterdir()) == ["episodes.csv", "seeds.json", "seeds.md", "seeds.png"]
+    assert json.loads((out / "seeds.json").read_text()) == json.loads(json.dumps(report))
+    assert [(r["config"], r["seed"]) for r in report["runs"]] == [("ppo_residual", 0), ("ppo_residual", 1), ("ppo", 0)]
+    assert list(report["configs"]) == ["ppo_residual", "ppo"]
+    with (out / "episodes.csv").open() as fh:
+        episodes = list(csv.DictReader(fh))
+    assert len(episodes) == 4 * 2  # the LQR and three seeds, on the same two episodes
+    lqr = {e["episode"]: float(e["return"]) for e in episodes if e["agent"] == "lqr"}
+    for row in report["runs"]:
+        mine = [
+            float(e["return"]) - lqr[e["episode"]] for e in episodes if e["agent"] == f"{row['config']}_s{row['seed']}"
+        ]
+        assert row["paired_difference_vs_lqr"] == pytest.approx(np.mean(mine))
+        assert row["timesteps"] == 1024 and row["n_episodes"] == 2
+    residual = report["configs"]["ppo_residual"]
+    chosen, _, _ = choose_run(tiny_runs[:2], last=10)
+    assert residual["shipped_run"] == str(chosen) and residual["n_seeds"] == 2
+    assert residual["iqm_mean_return"] == pytest.approx(np.mean([r["mean_return"] for r in report["runs"][:2]]))
+    assert math.isfinite(residual["lqr_training_distribution_mean_return"])
+    assert report["bootstrap"]["method"] == "percentile" and report["command"].startswith("python -m scripts.seeds")
+    md = (out / "seeds.md").read_text()
+    assert md in capsys.readouterr().out and "| ppo_residual | 2 |" in md and "| ppo | 0 | 1,024 |" in md
+
+
+def test_ship_as_and_compare_a_residual_run(tmp_path, monkeypatch, tiny_runs):
+    import gymnasium as gym
+
+    import agents
+    from agents import make_agent
+    from agents.policy_analysis import shipped_agents
+    from agents.residual import ResidualAgent
+    from scripts import compare
+
+    monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
+    assert shipped_agents() == []
+    target = ship.main([str(tiny_runs[0]), str(tiny_runs[1]), "--last", "2"])  # ships as its config stem
+    assert target == tmp_path / "models" / "ppo_residual"
+    assert ship.main([str(tiny_runs[2]), "--as", "ppo"]) == tmp_path / "models" / "ppo"
+    assert shipped_agents() == ["ppo", "ppo_residual"]
+    env = gym.make(ENV)
+    agent = make_agent("ppo_residual", env)
+    assert isinstance(agent, ResidualAgent)
+    obs, _ = env.reset(seed=0)
+    assert agent.command(obs).shape == (1,) and env.action_space.contains(agent.predict(obs)[0])
+    report = compare.main(["--out", str(tmp_path / "cmp"), "--lqr-episodes", "1"])  # the shipped ones by default
+    assert set(report["gains"]) == {"lqr", "paper_continuous", "ppo", "ppo_residual"}
+    assert len(report["gains"]["ppo_residual"]["K"]) == 7
