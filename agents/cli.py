@@ -40,7 +40,7 @@ USAGE_EXIT = 2
 #: The exit status after Ctrl-C (128 + SIGINT).
 INTERRUPT_EXIT = 130
 #: The subcommands of ``atmotether``, each the module ``agents.commands.<name>``.
-COMMANDS = ("reproduce", "evaluate", "train", "ship", "seeds", "compare", "benchmark", "feasibility")
+COMMANDS = ("reproduce", "evaluate", "train", "tune", "ship", "seeds", "compare", "benchmark", "feasibility")
 PROG = "atmotether"
 
 

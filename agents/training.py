@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 import shutil
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -83,7 +84,8 @@ class _Clock:
 
 class _Evaluation(BaseCallback):
     """Evaluates every ``every`` calls (``n_calls`` continues from the steps already done), records the
-    history, and saves a new best model; :meth:`evaluate` can also be called after ``learn``."""
+    history, saves a new best model and calls ``on_evaluation(timesteps, mean return)`` if given;
+    :meth:`evaluate` can also be called after ``learn``."""
 
     def __init__(
         self,
@@ -94,10 +96,12 @@ class _Evaluation(BaseCallback):
         history: runs.EvaluationHistory,
         best: float,
         clock: _Clock,
+        on_evaluation: Callable[[int, float], None] | None = None,
     ) -> None:
         super().__init__()
         self.run, self.eval_env, self.every, self.episodes = run, eval_env, every, episodes
         self.history, self.best, self.clock = history, best, clock
+        self.on_evaluation = on_evaluation
 
     def _init_callback(self) -> None:
         self.n_calls = self.model.num_timesteps // self.training_env.num_envs
@@ -125,6 +129,8 @@ class _Evaluation(BaseCallback):
         if mean > self.best:
             self.best = mean
             runs.save_best(self.model, self.run, steps, mean)
+        if self.on_evaluation is not None:
+            self.on_evaluation(steps, mean)
 
 
 class _Checkpoints(BaseCallback):
@@ -156,6 +162,7 @@ def _learn(
     clock: _Clock,
     steps: int,
     progress: bool,
+    on_evaluation: Callable[[int, float], None] | None = None,
 ) -> Any:
     """Learn ``steps`` more, evaluate at the end if needed, and save the model; Ctrl-C checkpoints and re-raises."""
     new = model.num_timesteps == 0
@@ -167,6 +174,7 @@ def _learn(
         history,
         runs.best_return(run),
         clock,
+        on_evaluation,
     )
     callbacks = CallbackList([evaluation, _Checkpoints(run, settings.checkpoint_freq, clock)])
 
@@ -225,6 +233,7 @@ def start_run(
     command: str = "",
     config_path: str | None = None,
     progress: bool = True,
+    on_evaluation: Callable[[int, float], None] | None = None,
 ) -> Any:
     """Train a new run in the folder ``run``, which must not exist.
 
@@ -235,6 +244,8 @@ def start_run(
     :param command: the command line, for ``run.json``.
     :param config_path: the config file it came from, for ``run.json``.
     :param progress: show a progress bar.
+    :param on_evaluation: called after each evaluation with the timesteps and the mean return (the hyperparameter
+        study's report, :mod:`agents.tuning`); what it raises stops the training and propagates from here.
     :return: the trained model.
     """
     run = Path(run)
@@ -280,6 +291,7 @@ def start_run(
                 _Clock(),
                 cfg.timesteps_to_train(0),
                 progress,
+                on_evaluation,
             )
     except BaseException:
         if not runs.checkpoints(run):  # nothing worth keeping

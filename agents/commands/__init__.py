@@ -10,6 +10,7 @@ the command line, recorded in what it writes. The modules import only what their
 | reproduce | :mod:`tether_env.analysis.report` (the paper's numbers and figures) |
 | evaluate  | :mod:`agents.runner`, :mod:`agents.report` (paired evaluation)   |
 | train     | :mod:`agents.training` (a run folder, :mod:`agents.runs`)        |
+| tune      | :mod:`agents.tuning` (an Optuna study of a config's hyperparameters) |
 | ship      | :mod:`agents.shipping` (a run into ``agents/models``)            |
 | seeds     | :mod:`agents.seeds` (many seeds beside the LQR, across-seed IQM)  |
 | compare   | :mod:`agents.policy_analysis` (learned policies against the LQR) |
