@@ -12,22 +12,13 @@ import pytest
 import yaml
 
 from agents import seeds
-from agents.cli import MissingFileError, UserError, run_cli
+from agents.cli import MissingFileError, UserError
 from agents.shipping import choose_run, config_stem, ship_name
 from scripts import seeds as seeds_script
 from scripts import ship
+from tests.helpers import cli_error
 
 ENV = "AtmoTether-v0"
-
-
-def _cli_error(main, argv, capsys) -> str:
-    """Run ``main`` as the command line does; the one line it printed (asserting exit status 2)."""
-    with pytest.raises(SystemExit) as exc:
-        run_cli(main, argv, prog="prog")
-    assert exc.value.code == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("prog: error: ") and "Traceback" not in err, err
-    return err
 
 
 def _fake_run(root: Path, stem: str, seed: int, returns, wall_s=None, algorithm: str | None = None) -> Path:
@@ -209,7 +200,7 @@ def test_seeds_mistakes_are_one_line(tmp_path, capsys, argv, message):
     (unfinished / "model.zip").unlink()
     out = tmp_path / "out"
     argv = [a.format(tmp=tmp_path, run=run, unfinished=unfinished) for a in argv]
-    assert re.search(message, _cli_error(seeds_script.main, [*argv, "--out", str(out)], capsys))
+    assert re.search(message, cli_error(seeds_script.main, [*argv, "--out", str(out)], capsys))
     assert not out.exists()
 
 
@@ -232,7 +223,7 @@ def test_ship_as_refuses_names_that_do_not_fit(tmp_path, monkeypatch, capsys, st
 
     monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
     run = _fake_run(tmp_path / "runs", stem, 0, [1.0], algorithm="ppo_lstm" if stem == "ppo_lstm" else None)
-    assert message in _cli_error(ship.main, [str(run), *extra], capsys)
+    assert message in cli_error(ship.main, [str(run), *extra], capsys)
     assert not (tmp_path / "models").exists()
 
 
@@ -242,7 +233,7 @@ def test_ship_refuses_runs_of_several_configs_naming_them(tmp_path, monkeypatch,
     monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
     a = _fake_run(tmp_path / "runs", "ppo", 0, [1.0])
     b = _fake_run(tmp_path / "runs", "ppo_residual", 1, [2.0])  # the same algorithm, another config
-    message = _cli_error(ship.main, [str(a), str(b)], capsys)
+    message = cli_error(ship.main, [str(a), str(b)], capsys)
     assert "mix algorithms or configs" in message and f"{a} (ppo, ppo)" in message
     assert f"{b} (ppo_residual, ppo)" in message
     assert not (tmp_path / "models").exists()

@@ -14,7 +14,7 @@ import pytest
 import yaml
 
 from agents import runs
-from agents.cli import MissingFileError, UserError, run_cli
+from agents.cli import MissingFileError, UserError
 from agents.config import (
     ALGORITHMS,
     POLICIES,
@@ -35,6 +35,7 @@ from agents.config import (
 from agents.sb3 import SB3Agent
 from agents.shipping import validation_score
 from scripts import ship, train
+from tests.helpers import cli_error
 
 ENV = "AtmoTether-v0"
 #: The shipped configs (configs/<name>.yaml) and the algorithm each file's name gives.
@@ -87,16 +88,6 @@ def _curve(run):
 
 def _info(run):
     return json.loads((run / "run.json").read_text())
-
-
-def _cli_error(main, argv, capsys) -> str:
-    """Run ``main`` as the command line does; the one line it printed (asserting exit status 2)."""
-    with pytest.raises(SystemExit) as exc:
-        run_cli(main, argv, prog="prog")
-    assert exc.value.code == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("prog: error: ") and "Traceback" not in err, err
-    return err
 
 
 @pytest.fixture(scope="module")
@@ -597,7 +588,7 @@ def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path, ppo_run, ca
 def test_resume_keeps_the_runs_settings(tmp_path, ppo_run, capsys):
     run = _copy(ppo_run, tmp_path)
     before = (run / "run.json").read_text()
-    message = _cli_error(train.main, ["--resume", str(run), "--timesteps", "2048", "--eval-freq", "1000"], capsys)
+    message = cli_error(train.main, ["--resume", str(run), "--timesteps", "2048", "--eval-freq", "1000"], capsys)
     assert "eval_freq = 1000 differs from the run's own 512" in message
     assert (run / "run.json").read_text() == before
 
@@ -605,7 +596,7 @@ def test_resume_keeps_the_runs_settings(tmp_path, ppo_run, capsys):
 def test_a_run_folder_in_use_is_refused(tmp_path, ppo_run, capsys):
     run = _copy(ppo_run, tmp_path)
     with runs.locked(run):
-        message = _cli_error(train.main, ["--resume", str(run), "--timesteps", "2048", "--no-progress"], capsys)
+        message = cli_error(train.main, ["--resume", str(run), "--timesteps", "2048", "--no-progress"], capsys)
     assert f"{run} is in use by process" in message
     train.main(["--resume", str(run), "--timesteps", "1536", "--no-progress"])  # free again
 
@@ -645,7 +636,7 @@ def test_training_mistakes_are_one_line_and_leave_nothing_behind(tmp_path, capsy
     argv = [a.format(**paths) for a in argv]
     if "--resume" not in argv:
         argv += ["--out", paths["out"]]
-    assert re.search(message, _cli_error(train.main, argv, capsys))
+    assert re.search(message, cli_error(train.main, argv, capsys))
     assert not (tmp_path / "out").exists()
 
 
@@ -699,7 +690,7 @@ def test_an_incomplete_model_folder_is_refused_naming_the_file(tmp_path, monkeyp
     with pytest.raises(MissingFileError, match=message):
         make_agent(f"mine={run}", None)
     monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
-    assert message in _cli_error(ship.main, [str(run)], capsys)
+    assert message in cli_error(ship.main, [str(run)], capsys)
     assert not (tmp_path / "models").exists()
 
 
@@ -739,7 +730,7 @@ def test_ship_refuses_a_model_that_does_not_load_and_replaces_nothing(tmp_path, 
     before = {p.name: p.read_bytes() for p in shipped.iterdir()}
     broken = _copy(ppo_run, tmp_path / "broken")
     (broken / "model.zip").write_bytes((broken / "model.zip").read_bytes()[:1000])
-    message = _cli_error(ship.main, [str(broken)], capsys)
+    message = cli_error(ship.main, [str(broken)], capsys)
     assert "the model does not load or act" in message and "nothing shipped" in message
     assert {p.name: p.read_bytes() for p in shipped.iterdir()} == before
     assert sorted(p.name for p in shipped.parent.iterdir()) == ["ppo"]  # no staging folder left
