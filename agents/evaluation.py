@@ -43,16 +43,22 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from numpy.typing import NDArray
 from scipy import stats
 
 import tether_env  # noqa: F401  (registers AtmoTether-v0)
-from tether_env.envs.atmotether import RECOVERY_S
-from tether_env.physics.params import TetherModel
+from tether_env import ENV_ID
+from tether_env.envs import kernels
+from tether_env.envs.atmotether import RECOVERY_S, AtmoTetherConfig, AtmoTetherTask
+from tether_env.envs.vector import TetherBatch
+from tether_env.physics.params import TetherModel, check_range
 
 SUITES = ("paper", "nominal", "stress", "orbit")
 SETTLED_KM = 1.0
 N_EPISODES = {"nominal": 100, "stress": 100, "orbit": 100}
 PHASE_BINS = 8  # the orbit suite's results by bulge apex phase
+#: Rows of every :func:`run_episodes` batch (blocks of fewer episodes are padded to it).
+BATCH_SIZE = 25
 
 
 @dataclass(frozen=True)
@@ -135,11 +141,10 @@ AgentFactory = Callable[[gym.Env], Predictor]
 def run_episode(env: gym.Env, agent: Predictor, spec: EpisodeSpec) -> dict[str, Any]:
     """Run ``agent`` for one episode of ``spec`` on ``env`` (made with ``spec.env_kwargs``).
 
-    Returns the episode's metrics and, if ``spec.record``, its time series under ``"series"``.
+    Returns the episode's metrics (:func:`episode_result`) and, if ``spec.record``, its time series under
+    ``"series"``. :func:`run_episodes` runs many episodes at once.
     """
     base = env.unwrapped
-    lam_eq = base.equilibrium.lam
-    dt = base.control_period_s
     obs, info = env.reset(seed=spec.seed, options=spec.options or None)
     errors, lams, times, attitudes = [info["altitude_error_km"]], [], [info["time_s"]], [info["theta_p_rad"]]
     tensions = [info["tension_N"]]
@@ -157,9 +162,38 @@ def run_episode(env: gym.Env, agent: Predictor, spec: EpisodeSpec) -> dict[str, 
         tensions.append(info["tension_N"])
         if terminated or truncated:
             break
-    err = np.asarray(errors)
-    lam = np.asarray(lams)
-    after_recovery = err[np.asarray(times) >= RECOVERY_S]
+    series = {"time_s": times, "altitude_error_km": errors, "theta_p_rad": attitudes, "tension_N": tensions}
+    return episode_result(
+        spec,
+        base.equilibrium.lam,
+        base.control_period_s,
+        float(total),
+        info.get("termination", "") if terminated else "",
+        {key: np.asarray(value, dtype=float) for key, value in series.items()},
+        np.asarray(lams, dtype=float),
+    )
+
+
+def episode_result(
+    spec: EpisodeSpec,
+    lam_eq: float,
+    dt: float,
+    total: float,
+    termination: str,
+    series: dict[str, NDArray[np.float64]],
+    lam: NDArray[np.float64],
+) -> dict[str, Any]:
+    """The metrics of one finished episode (the module docstring's table), the one place they are computed.
+
+    :param total: the undiscounted return.
+    :param termination: why it terminated (:data:`tether_env.envs.kernels.REASONS`), "" if it was truncated.
+    :param series: ``time_s``, ``altitude_error_km``, ``theta_p_rad`` and ``tension_N`` at the reset and after
+        every step (steps + 1 values each).
+    :param lam: the applied lambda of every step (steps values).
+    """
+    terminated = bool(termination)
+    times, err = series["time_s"], series["altitude_error_km"]
+    after_recovery = err[times >= RECOVERY_S]
     residual = 0.5 * float(np.ptp(after_recovery)) if after_recovery.size and not terminated else math.nan
     outside = np.flatnonzero(np.abs(err) > SETTLED_KM)
     settled = not terminated and abs(err[-1]) <= SETTLED_KM
@@ -170,8 +204,8 @@ def run_episode(env: gym.Env, agent: Predictor, spec: EpisodeSpec) -> dict[str, 
         "seed": spec.seed,
         "return": float(total),
         "steps": len(lam),
-        "terminated": bool(terminated),
-        "termination": info.get("termination", ""),
+        "terminated": terminated,
+        "termination": termination,
         "success": bool(settled),
         "rms_altitude_error_km": float(np.sqrt(np.mean(err**2))) if np.all(np.isfinite(err)) else math.inf,
         "max_altitude_error_km": float(np.max(np.abs(err))) if np.all(np.isfinite(err)) else math.inf,
@@ -185,13 +219,101 @@ def run_episode(env: gym.Env, agent: Predictor, spec: EpisodeSpec) -> dict[str, 
     }
     if spec.record:
         result["series"] = {
-            "time_s": times,
-            "altitude_error_km": errors,
-            "lambda": [lam_eq, *lams],
-            "theta_p_deg": list(np.degrees(attitudes)),
-            "tension_N": tensions,
+            "time_s": times.tolist(),
+            "altitude_error_km": err.tolist(),
+            "lambda": [float(lam_eq), *lam.tolist()],
+            "theta_p_deg": np.degrees(series["theta_p_rad"]).tolist(),
+            "tension_N": series["tension_N"].tolist(),
         }
     return result
+
+
+def is_recurrent(agent: Predictor) -> bool:
+    """Whether ``agent`` acts through a recurrent policy (RecurrentPPO, directly or as a residual's policy),
+    whose state :func:`run_episodes` does not carry per row."""
+    policy = getattr(agent, "policy", agent)
+    return "ppo_lstm" in (getattr(agent, "algorithm", None), getattr(policy, "algorithm", None))
+
+
+def run_episodes(
+    env_kwargs: dict[str, Any], agent: Predictor, specs: Sequence[EpisodeSpec], batch_size: int = BATCH_SIZE
+) -> list[dict[str, Any]]:
+    """:func:`run_episode` for every spec of ``specs`` (all made with ``env_kwargs``), in lockstep: blocks of
+    ``batch_size`` episodes advance together, one ``agent.predict`` on their observations and one batched
+    physics step (:class:`~tether_env.envs.vector.TetherBatch`) per period.
+
+    Every block is padded to ``batch_size`` rows and the agent always sees all of them (an ended episode's row
+    is held at zeros), so that a policy's batched arithmetic, whose last bits depend on the batch's shape
+    (PyTorch's linear layers do), sees the same shape whatever else is in the block: an episode's metrics do
+    not depend on the other episodes of its block. Recurrent agents (:func:`is_recurrent`) run episode by
+    episode through :func:`run_episode`.
+    """
+    specs = list(specs)
+    if is_recurrent(agent):
+        env = gym.make(ENV_ID, **env_kwargs)
+        try:
+            return [run_episode(env, agent, spec) for spec in specs]
+        finally:
+            env.close()
+    check_range("batch_size", batch_size, 1, 1e6)
+    task = AtmoTetherTask(AtmoTetherConfig.from_kwargs(**env_kwargs))
+    out = []
+    for first in range(0, len(specs), batch_size):
+        out += _run_block(task, agent, specs[first : first + batch_size], int(batch_size))
+    return out
+
+
+def _run_block(task: AtmoTetherTask, agent: Predictor, specs: list[EpisodeSpec], rows: int) -> list[dict[str, Any]]:
+    """Up to ``rows`` episodes of ``task`` in one :class:`TetherBatch` of ``rows`` (the rest padding)."""
+    n = len(specs)
+    batch = TetherBatch(rows, task)
+    padded = specs + [specs[0]] * (rows - n)  # padding rows start as the first episode, and never step
+    batch.seed([spec.seed for spec in padded])
+    for i, spec in enumerate(padded):
+        batch.reset_one(i, spec.options or None)
+    keys = ("time_s", "altitude_error_km", "theta_p_rad", "tension_N")
+    store = {key: np.empty((task.max_steps + 1, rows)) for key in (*keys, "lambda_applied")}
+
+    def record(k: int) -> None:
+        info = batch.info_arrays()
+        for key, values in store.items():
+            values[k] = info[key]
+
+    record(0)
+    active = np.arange(rows) < n
+    totals = np.zeros(rows)
+    ends = np.zeros(rows, dtype=np.int64)
+    start = np.ones(rows, dtype=bool)
+    state = None
+    k = 0
+    while active.any():
+        obs = np.where(active[:, None], batch.obs, np.float32(0.0))
+        action, state = agent.predict(obs, state=state, episode_start=start, deterministic=True)
+        start = np.zeros(rows, dtype=bool)
+        command = np.where(active, np.asarray(action, dtype=np.float64).reshape(rows), 0.0)
+        batch.step(batch.validated_actions(command), active)
+        totals[active] += batch.rewards[active]
+        k += 1
+        record(k)
+        ended = active & (batch.terminated() | batch.truncated())
+        ends[ended] = k
+        active &= ~ended
+    results = []
+    for i, spec in enumerate(specs):
+        steps = int(ends[i])
+        terminated = batch.codes[i] != kernels.RUNNING
+        results.append(
+            episode_result(
+                spec,
+                task.lam_eq,
+                task.control_period_s,
+                float(totals[i]),
+                kernels.REASONS[batch.codes[i]] if terminated else "",
+                {key: np.ascontiguousarray(store[key][: steps + 1, i]) for key in keys},
+                np.ascontiguousarray(store["lambda_applied"][1 : steps + 1, i]),
+            )
+        )
+    return results
 
 
 def mean_ci95(values: Sequence[float]) -> tuple[float, float, float]:

@@ -9,8 +9,10 @@
     evaluation.results["nominal"]["ppo"]["paired_return_difference_vs_lqr"]
 
 The episodes (:func:`agents.evaluation.suite_episodes`) are grouped by their environment keywords and cut
-into chunks, each run by one process with one environment and one agent; the results do not depend on the
-number of workers. The files written from an :class:`Evaluation` are :mod:`agents.report`'s.
+into chunks of at most :data:`agents.evaluation.BATCH_SIZE` consecutive episodes, whatever the number of
+workers; each chunk is one task, run by one process as one batch (:func:`agents.evaluation.run_episodes`).
+The chunks and their batches are the same for any number of workers, so the results do not depend on it.
+The files written from an :class:`Evaluation` are :mod:`agents.report`'s.
 """
 
 from __future__ import annotations
@@ -27,7 +29,15 @@ import numpy as np
 from tqdm import tqdm
 
 from agents import agent_label, make_agent
-from agents.evaluation import SUITES, EpisodeSpec, aggregate, paired_difference, run_episode, suite_episodes
+from agents.evaluation import (
+    BATCH_SIZE,
+    SUITES,
+    EpisodeSpec,
+    aggregate,
+    paired_difference,
+    run_episodes,
+    suite_episodes,
+)
 from tether_env import ENV_ID
 
 #: The agent that every other is paired against, when it is among those evaluated.
@@ -119,33 +129,35 @@ def plan_evaluation(
 
 
 def _tasks(plan: EvaluationPlan) -> list[Task]:
-    """Each agent's episodes, grouped by suite and environment keywords, in up to ``4 * workers`` chunks."""
+    """Each agent's episodes, grouped by suite and environment keywords, in chunks of at most
+    :data:`~agents.evaluation.BATCH_SIZE` consecutive episodes (independent of ``plan.workers``)."""
     groups: dict[tuple[str, str], list[EpisodeSpec]] = {}
     for spec in plan.specs:
         groups.setdefault((spec.suite, json.dumps(spec.env_kwargs, sort_keys=True)), []).append(spec)
-    tasks = []
-    for agent in plan.agents:
-        for group in groups.values():
-            n_chunks = max(1, min(len(group), 4 * plan.workers))
-            tasks += [(agent, list(chunk)) for chunk in np.array_split(np.array(group, dtype=object), n_chunks)]
-    return tasks
+    return [
+        (agent, group[first : first + BATCH_SIZE])
+        for agent in plan.agents
+        for group in groups.values()
+        for first in range(0, len(group), BATCH_SIZE)
+    ]
 
 
 def run_task(task: Task) -> list[dict[str, Any]]:
-    """Run one agent on episodes that share their environment keywords (one environment and agent)."""
+    """Run one agent on episodes that share their environment keywords, as one batch
+    (:func:`agents.evaluation.run_episodes`)."""
     agent_name, specs = task
     if agent_name != REFERENCE:
         import torch
 
         torch.set_num_threads(1)  # one per worker process: several would oversubscribe the cores
     env = gym.make(ENV_ID, **specs[0].env_kwargs)
-    agent = make_agent(agent_name, env)
-    out = []
-    for spec in specs:
-        result = run_episode(env, agent, spec)
+    try:
+        agent = make_agent(agent_name, env)
+    finally:
+        env.close()
+    out = run_episodes(specs[0].env_kwargs, agent, specs)
+    for result in out:
         result["agent"] = agent_label(agent_name)
-        out.append(result)
-    env.close()
     return out
 
 
