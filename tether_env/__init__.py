@@ -10,7 +10,11 @@ Layout:
 
 import gymnasium
 
-from tether_env.physics.params import MarsParams, ModelOptions, TetherModel, TetherSystemParams
+from tether_env import jit_cache
+
+jit_cache.configure()  # before any kernel compiles: a cache per version of the compiled sources
+
+from tether_env.physics.params import MarsParams, ModelOptions, TetherModel, TetherSystemParams  # noqa: E402
 
 ENV_ID = "AtmoTether-v0"
 
