@@ -2,7 +2,7 @@
 #   python -m rl_zoo3.train --algo ppo --env AtmoTether-v0 --gym-packages tether_env --conf-file configs/ppo.yaml
 # and with this project's trainer (atmotether train --config configs/ppo.yaml --seed 0; agents/config.py).
 AtmoTether-v0:
-  n_timesteps: !!float 1.5e6
+  n_timesteps: !!float 1e6
   policy: MlpPolicy
   n_envs: 32
   normalize: {norm_obs: true, norm_reward: true, gamma: 0.999}
