@@ -16,11 +16,16 @@ if it does: every worker runs the same command). A trial:
   temporary run folder, deleted afterwards), every trial with the same training seed so that trials differ by
   their hyperparameters only;
 * reports each evaluation of the run (every ``trial_timesteps // evaluations`` steps) to Optuna and is pruned
-  (``optuna.TrialPruned``) when the pruner says so; the last evaluation is the trial's value.
+  (``optuna.TrialPruned``) when the pruner says so (the k-th evaluation of every trial runs the same episodes,
+  so the pruner compares like with like);
+* is then judged by :func:`fixed_evaluation`, the trial's value.
 
-**The objective** is the training run's own evaluation: the mean return of ``eval_episodes`` episodes of the
-config's own ``env_kwargs`` (the training distribution), without the training-only shaping, on the seeds
-``seed + EVAL_SEED_OFFSET + i`` (:mod:`agents.training`), which are neither training seeds nor those of the
+**The objective** (:func:`fixed_evaluation`): the final policy's mean return on ``eval_episodes`` episodes of
+the config's own ``env_kwargs`` (the training distribution), without the training-only shaping, from an
+evaluation environment seeded afresh with ``seed + EVAL_SEED_OFFSET`` (:mod:`agents.training`), so that every
+trial is judged on the same episodes whatever its rollout size made of its evaluation schedule (the training
+run's own evaluations continue one stream of episodes: a run whose last step fell on the schedule has one
+evaluation fewer, and its last one ran other episodes). Those seeds are neither training seeds nor those of the
 evaluation suites of :mod:`agents.evaluation`. Tuning on the suites would make the numbers they report
 optimistic: they are kept for the final comparison.
 
@@ -391,6 +396,22 @@ def make_pruner(pruner: str, startup_trials: int, warmup_steps: int) -> optuna.p
     raise UserError(f"--pruner {pruner!r} is not one of {list(PRUNERS)}")
 
 
+def fixed_evaluation(model: Any, cfg: TrainConfig, seed: int, episodes: int) -> float:
+    """The mean return of ``model`` on the same ``episodes`` episodes of ``cfg``'s training distribution for every
+    trial: a fresh evaluation environment seeded with ``seed + EVAL_SEED_OFFSET``, the task's own reward, the
+    training's observation statistics, deterministic actions."""
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import sync_envs_normalization
+
+    from agents.training import EVAL_ENVS, EVAL_SEED_OFFSET, make_env
+
+    env = make_env(cfg, EVAL_ENVS, seed + EVAL_SEED_OFFSET, training=False)
+    if model.get_vec_normalize_env() is not None:
+        sync_envs_normalization(model.get_env(), env)
+    rewards, _ = evaluate_policy(model, env, n_eval_episodes=episodes, deterministic=True, return_episode_rewards=True)
+    return float(np.mean(rewards))
+
+
 def reporter(trial: Trial, final_step: int, values: list[float]) -> Callable[[int, float], None]:
     """The ``on_evaluation`` hook of a trial's training: report each evaluation, append its mean to ``values``, and
     raise ``optuna.TrialPruned`` if the pruner says so, except at ``final_step`` (the trial is then complete)."""
@@ -411,8 +432,8 @@ def reporter(trial: Trial, final_step: int, values: list[float]) -> Callable[[in
 def make_objective(
     raw: Mapping[str, Any], algorithm: str, settings: TuneSettings, command: str = "", config_path: str | None = None
 ) -> Callable[[Trial], float]:
-    """The objective of a study: sample, train with :func:`agents.training.start_run`, report, return the last
-    evaluation's mean (NaN, which Optuna records as a failed trial, if training fails with a ``ValueError``).
+    """The objective of a study: sample, train with :func:`agents.training.start_run`, report, return
+    :func:`fixed_evaluation` (NaN, which Optuna records as a failed trial, if training fails with a ``ValueError``).
 
     :param raw: the study's config mapping (as read).
     :param algorithm: its algorithm.
@@ -441,7 +462,7 @@ def make_objective(
         values: list[float] = []
         try:
             with tempfile.TemporaryDirectory(prefix=f"tune-trial{trial.number}-") as tmp:
-                start_run(
+                model = start_run(
                     cfg,
                     Path(tmp) / "run",
                     settings.seed,
@@ -451,6 +472,7 @@ def make_objective(
                     progress=False,
                     on_evaluation=reporter(trial, final_step, values),
                 )
+                value = fixed_evaluation(model, cfg, settings.seed, settings.eval_episodes)
         except ValueError as err:
             if isinstance(err, UserError):
                 raise
@@ -458,7 +480,8 @@ def make_objective(
             return math.nan
         finally:
             trial.set_user_attr("wall_s", round(time.perf_counter() - start, 1))
-        return values[-1]
+        trial.set_user_attr("last_training_evaluation", values[-1])
+        return value
 
     return objective
 

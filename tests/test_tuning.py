@@ -73,8 +73,15 @@ def _check_shared(study: optuna.Study, trials: int, n: int) -> None:
     assert sorted(collections.Counter(t.user_attrs["worker"] for t in done).values()) == [trials] * n
     for t in done:
         assert t.state == TrialState.COMPLETE and math.isfinite(t.value)  # fewer than --startup-trials: no pruning
-        assert set(t.user_attrs) >= {"config", "git_commit", "wall_s", "timesteps", "worker"}
-        assert t.intermediate_values[t.user_attrs["timesteps"]] == t.value  # the last evaluation is the value
+        assert set(t.user_attrs) >= {
+            "config",
+            "git_commit",
+            "wall_s",
+            "timesteps",
+            "worker",
+            "last_training_evaluation",
+        }
+        assert t.intermediate_values[t.user_attrs["timesteps"]] == t.user_attrs["last_training_evaluation"]
 
 
 def test_two_worker_processes_share_a_study_in_a_journal_file(tmp_path):
@@ -179,11 +186,15 @@ def test_the_best_trial_is_written_as_a_config_that_reproduces_it(tmp_path, monk
     assert cfg.policy_kwargs["activation_fn"] == "Tanh"
     assert dict(cfg.wrappers)[SHAPING]["gamma"] == cfg.normalize["gamma"] == cfg.gamma == changed["gamma"]
 
-    # The config written is the one the trial trained: the same run scores the trial's value again.
+    # The config written is the one the trial trained: the same run scores the trial's value again, on the
+    # fixed episodes of the objective (the same whatever the trial's evaluation schedule).
     run = tmp_path / "again"
     settings = TrainSettings(eval_freq=128, eval_episodes=2, checkpoint_freq=2**62)
-    start_run(cfg.with_timesteps(256), run, 0, settings, progress=False)
-    assert runs.learning_curve_returns(run)[-1] == pytest.approx(best.value, rel=1e-5)  # the csv keeps 6 digits
+    model = start_run(cfg.with_timesteps(256), run, 0, settings, progress=False)
+    assert tuning.fixed_evaluation(model, cfg, 0, 2) == pytest.approx(best.value, rel=1e-6)
+    assert runs.learning_curve_returns(run)[-1] == pytest.approx(
+        best.user_attrs["last_training_evaluation"], rel=1e-5
+    )  # the csv keeps 6 digits
 
     # --trials 0 only writes the best config again
     best_path.unlink()
@@ -360,3 +371,14 @@ def test_a_missing_config_and_a_study_joined_with_other_settings(tmp_path, monke
     line = _cli_error(["--config", str(other), "--trials", "0", *TRIAL], capsys)
     assert "config_sha256" in line
     parse_config(copy.deepcopy(changed), "ppo")  # the other config itself is fine
+
+
+def test_the_objective_runs_the_same_episodes_for_every_trial_whatever_its_evaluation_schedule(tmp_path):
+    """The training run's evaluations continue one stream of episodes, so a trial with one evaluation fewer would
+    be judged on other episodes; the objective's own evaluation starts afresh from the same seeds every time."""
+    cfg = load_config(_tiny_config(tmp_path, "ppo"))
+    settings = TrainSettings(eval_freq=64, eval_episodes=2, checkpoint_freq=2**62)
+    model = start_run(cfg.with_timesteps(128), tmp_path / "run", 0, settings, progress=False)
+    first = tuning.fixed_evaluation(model, cfg, 0, 3)
+    assert tuning.fixed_evaluation(model, cfg, 0, 3) == first
+    assert tuning.fixed_evaluation(model, cfg, 7, 3) != first  # another seed, other episodes
