@@ -761,7 +761,7 @@ def test_evaluate_a_run_directory_beside_the_lqr(tmp_path, ppo_run):
         evaluate.main(["--agents", f"ppo={ppo_run}", "--out", str(out)])  # a label must not hide a shipped agent
 
 
-@pytest.mark.parametrize("name", ["ppo", "sac"])
+@pytest.mark.parametrize("name", ["ppo", "sac", "ppo_residual", "sac_residual"])
 def test_shipped_models_load_and_act(name):
     import gymnasium as gym
 
@@ -788,12 +788,7 @@ def test_shipped_models_load_and_act(name):
     assert json.loads((folder / "run.json").read_text())["timesteps_done"] == cfg.timesteps_to_train(0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the shipped models predate the whole-orbit configs of dd646c8 (domain randomisation, no pinned "
-    "1,500 s held-thrust task): retrain and ship them, then remove this mark",
-)
-@pytest.mark.parametrize("name", ["ppo", "sac"])
+@pytest.mark.parametrize("name", ["ppo", "sac", "ppo_residual", "sac_residual"])
 def test_shipped_models_were_trained_from_the_configs_as_they_are(name):
     import agents
 

@@ -1,14 +1,27 @@
 AtmoTether-v0:
-  n_timesteps: 1500000.0
+  n_timesteps: 60000
   policy: MlpPolicy
   n_envs: 8
   normalize:
     norm_obs: true
     norm_reward: false
   env_kwargs:
+    altitude_offset_km: 20.0
+    density_scale_range:
+    - 0.7
+    - 1.3
+    bulge_amplitude_range:
+    - 0.0
+    - 0.4
+    r_cp_scale_range:
+    - 0.85
+    - 1.15
+    I_p_scale_range:
+    - 0.85
+    - 1.15
+    untrimmed_start_probability: 0.25
+    held_thrust_probability: 0.5
     action_rate_limit_per_s: 0.1
-    episode_duration_s: 1500.0
-    thrust_law: held
   vec_env_wrapper:
   - agents.shaping.PotentialShaping:
       altitude: 100
@@ -22,7 +35,4 @@ AtmoTether-v0:
   train_freq: 1
   gradient_steps: 2
   ent_coef: auto
-  policy_kwargs:
-    net_arch:
-    - 128
-    - 128
+  policy_kwargs: dict(net_arch=[128, 128])
