@@ -33,12 +33,18 @@ from tether_env.physics.params import check_range
 DEFAULT_SCALE = 0.2
 
 
+def corrected_command(lqr: LQRAgent, correction: NDArray, observation: NDArray, scale: float) -> NDArray[np.float64]:
+    """The lambda command (..., 1) before the slew limit: the LQR agent's command plus ``scale`` times the
+    correction ``a`` (..., 1) clipped to [-1, 1], clipped to [-1, 1], on observations (..., 10)."""
+    base = lqr.command(observation)
+    a = np.clip(np.asarray(correction, dtype=np.float64).reshape(base.shape), -1.0, 1.0)
+    return np.clip(base + scale * a, -1.0, 1.0)
+
+
 def residual_command(lqr: LQRAgent, correction: NDArray, observation: NDArray, scale: float) -> NDArray[np.float32]:
-    """The lambda (..., 1) applied for a correction ``a`` (..., 1) in [-1, 1] (clipped) on observations (..., 10)."""
+    """The lambda (..., 1) applied: :func:`corrected_command` under the LQR agent's slew limit."""
     obs = np.asarray(observation, dtype=np.float64)
-    a = np.clip(np.asarray(correction, dtype=np.float64).reshape(lqr.command(obs).shape), -1.0, 1.0)
-    command = np.clip(lqr.command(obs) + scale * a, -1.0, 1.0)
-    return slew_limited(command, obs, lqr.max_step)
+    return slew_limited(corrected_command(lqr, correction, obs, scale), obs, lqr.max_step)
 
 
 class ResidualLQR(VecEnvWrapper):
@@ -117,10 +123,7 @@ class ResidualAgent:
         return residual_command(self.lqr, correction, observation, self.scale), state
 
     def command(self, observation: NDArray) -> NDArray[np.float32]:
-        """The whole controller's deterministic lambda before the slew limit, (..., 1): the LQR agent's command
-        plus ``scale`` times the policy's correction (clipped to [-1, 1]), clipped to [-1, 1]."""
-        obs = np.asarray(observation, dtype=np.float64)
-        base = self.lqr.command(obs)
+        """The whole controller's deterministic lambda before the slew limit, (..., 1)
+        (:func:`corrected_command`)."""
         correction, _ = self.policy.predict_raw(observation, deterministic=True)
-        a = np.clip(np.asarray(correction, dtype=np.float64).reshape(base.shape), -1.0, 1.0)
-        return np.clip(base + self.scale * a, -1.0, 1.0).astype(np.float32)
+        return corrected_command(self.lqr, correction, observation, self.scale).astype(np.float32)

@@ -80,12 +80,10 @@ class SB3Agent:
     ) -> tuple[NDArray[np.float32], Any]:
         """SB3's ``predict`` on raw AtmoTether-v0 observations (one (10,) or a batch (n, 10)); the actions
         are slew-limited if the policy was trained so."""
-        action, state = self.model.predict(
-            self.normalize(observation), state=state, episode_start=episode_start, deterministic=deterministic
-        )
+        action, state = self.predict_raw(observation, state, episode_start, deterministic)
         if self.max_step is not None:
             return slew_limited(action, observation, self.max_step), state
-        return np.asarray(action, dtype=np.float32), state
+        return action, state
 
     def predict_raw(
         self, observation: NDArray, state: Any = None, episode_start: NDArray | None = None, deterministic: bool = True
@@ -99,8 +97,7 @@ class SB3Agent:
 
     def command(self, observation: NDArray) -> NDArray[np.float32]:
         """The policy's deterministic lambda command before any slew limit, (..., 1)."""
-        action, _ = self.model.predict(self.normalize(observation), deterministic=True)
-        return np.asarray(action, dtype=np.float32)
+        return self.predict_raw(observation, deterministic=True)[0]
 
 
 def load_policy_agent(model_dir: str | Path, env: Any, algorithm: str | None = None) -> Any:
