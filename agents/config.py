@@ -431,9 +431,7 @@ class TrainConfig:
         """The correction bound of a residual policy (:mod:`agents.residual`), or None for a pure one."""
         for path, kwargs in self.wrappers:
             if path == RESIDUAL:
-                return float(
-                    kwargs.get("scale", inspect.signature(wrapper_class(RESIDUAL)).parameters["scale"].default)
-                )
+                return float(kwargs.get("scale", _parameter_default(wrapper_class(RESIDUAL), "scale")))
         return None
 
     def _default(self, key: str) -> Any:
@@ -655,7 +653,7 @@ def parse_config(raw: Any, algorithm: str) -> TrainConfig:
     for key, value in hyperparams.items():
         rules[key](key, value, algorithm)
     _check_cross(hyperparams, n_envs, algorithm)
-    gamma = hyperparams.get("gamma", inspect.signature(algorithm_class(algorithm).__init__).parameters["gamma"].default)
+    gamma = hyperparams.get("gamma", _parameter_default(algorithm_class(algorithm).__init__, "gamma"))
     wrappers = _check_wrappers(params["vec_env_wrapper"], gamma) if params.get("vec_env_wrapper") else ()
     return TrainConfig(
         algorithm=algorithm,

@@ -82,6 +82,14 @@ class _Clock:
         return self.offset + time.perf_counter() - self.start
 
 
+def evaluate_model(model: Any, eval_env: VecEnv, episodes: int) -> tuple[list[float], list[int]]:
+    """The returns and lengths of ``episodes`` deterministic episodes of ``model`` on ``eval_env``, with the
+    training's observation statistics (the same calls as SB3's ``EvalCallback``)."""
+    if model.get_vec_normalize_env() is not None:
+        sync_envs_normalization(model.get_env(), eval_env)
+    return evaluate_policy(model, eval_env, n_eval_episodes=episodes, deterministic=True, return_episode_rewards=True)
+
+
 class _Evaluation(BaseCallback):
     """Evaluates every ``every`` calls (``n_calls`` continues from the steps already done), records the
     history, saves a new best model and calls ``on_evaluation(timesteps, mean return)`` if given;
@@ -112,12 +120,8 @@ class _Evaluation(BaseCallback):
         return True
 
     def evaluate(self) -> None:
-        """One evaluation of the current policy (the same calls as SB3's ``EvalCallback``)."""
-        if self.model.get_vec_normalize_env() is not None:
-            sync_envs_normalization(self.model.get_env(), self.eval_env)
-        rewards, lengths = evaluate_policy(
-            self.model, self.eval_env, n_eval_episodes=self.episodes, deterministic=True, return_episode_rewards=True
-        )
+        """One evaluation of the current policy (:func:`evaluate_model`)."""
+        rewards, lengths = evaluate_model(self.model, self.eval_env, self.episodes)
         steps = self.model.num_timesteps
         self.history.append(steps, self.clock.elapsed(), rewards, lengths)
         self.history.save(self.run)

@@ -400,15 +400,9 @@ def fixed_evaluation(model: Any, cfg: TrainConfig, seed: int, episodes: int) -> 
     """The mean return of ``model`` on the same ``episodes`` episodes of ``cfg``'s training distribution for every
     trial: a fresh evaluation environment seeded with ``seed + EVAL_SEED_OFFSET``, the task's own reward, the
     training's observation statistics, deterministic actions."""
-    from stable_baselines3.common.evaluation import evaluate_policy
-    from stable_baselines3.common.vec_env import sync_envs_normalization
+    from agents.training import EVAL_ENVS, EVAL_SEED_OFFSET, evaluate_model, make_env
 
-    from agents.training import EVAL_ENVS, EVAL_SEED_OFFSET, make_env
-
-    env = make_env(cfg, EVAL_ENVS, seed + EVAL_SEED_OFFSET, training=False)
-    if model.get_vec_normalize_env() is not None:
-        sync_envs_normalization(model.get_env(), env)
-    rewards, _ = evaluate_policy(model, env, n_eval_episodes=episodes, deterministic=True, return_episode_rewards=True)
+    rewards, _ = evaluate_model(model, make_env(cfg, EVAL_ENVS, seed + EVAL_SEED_OFFSET, training=False), episodes)
     return float(np.mean(rewards))
 
 
