@@ -13,8 +13,8 @@ shipped configs train unchanged with ``python -m rl_zoo3.train --algo ppo --env 
       policy_kwargs: "dict(net_arch=[64, 64], activation_fn=nn.Tanh)"
       learning_rate: lin_3e-4
       vec_env_wrapper:         # applied in order, below VecNormalize, as the zoo does
-        - agents.residual.ResidualLQR: {scale: 0.2}
-        - agents.shaping.PotentialShaping: {altitude: 100, gamma: 0.999}
+        - agents.controllers.residual.ResidualLQR: {scale: 0.2}
+        - agents.workbench.shaping.PotentialShaping: {altitude: 100, gamma: 0.999}
       ...                      # any keyword of the algorithm's constructor
 
 The file does not name its algorithm (the zoo keeps one file per algorithm): it is given with the config
@@ -38,13 +38,14 @@ import inspect
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from importlib import import_module
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
 import yaml
 
-from agents.cli import MissingFileError, UserError
+from agents.errors import ConfigError, MissingFileError
 from tether_env import ENV_ID
 from tether_env.envs.atmotether import AtmoTetherConfig
 
@@ -74,17 +75,11 @@ _NET_ARCH_KEYS = MappingProxyType(
 SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf")
 _CONFIG_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "policy_kwargs", "vec_env_wrapper")
 #: The ``vec_env_wrapper`` entries a config may name (import path: class); nothing else is imported.
-WRAPPERS = MappingProxyType(
-    {"agents.shaping.PotentialShaping": "PotentialShaping", "agents.residual.ResidualLQR": "ResidualLQR"}
-)
-SHAPING = "agents.shaping.PotentialShaping"
-RESIDUAL = "agents.residual.ResidualLQR"
+SHAPING = "agents.workbench.shaping.PotentialShaping"
+RESIDUAL = "agents.controllers.residual.ResidualLQR"
+WRAPPERS = MappingProxyType({SHAPING: "PotentialShaping", RESIDUAL: "ResidualLQR"})
 _MOVED_KEYS = ("altitude_potential", "plate_potential")  # this project's keys before the zoo's vec_env_wrapper
 _RESERVED = ("env", "seed", "verbose", "tensorboard_log", "device", "_init_setup_model")
-
-
-class ConfigError(UserError, ValueError):
-    """A config that cannot be trained; the message names the key, its value and what is allowed."""
 
 
 def algorithm_class(name: str) -> type:
@@ -99,16 +94,11 @@ def algorithm_class(name: str) -> type:
 
 
 def wrapper_class(path: str) -> type:
-    """The class of a :data:`WRAPPERS` entry."""
-    if path == SHAPING:
-        from agents.shaping import PotentialShaping
-
-        return PotentialShaping
-    if path == RESIDUAL:
-        from agents.residual import ResidualLQR
-
-        return ResidualLQR
-    raise ConfigError(f"vec_env_wrapper {path!r} is not one of {list(WRAPPERS)}")
+    """The class of a :data:`WRAPPERS` entry (imported by its whitelisted path, nothing else)."""
+    if path not in WRAPPERS:
+        raise ConfigError(f"vec_env_wrapper {path!r} is not one of {list(WRAPPERS)}")
+    module, _, name = path.rpartition(".")
+    return getattr(import_module(module), name)
 
 
 class _PolicyKwargsReader(ast.NodeVisitor):
@@ -428,7 +418,7 @@ class TrainConfig:
 
     @property
     def residual_scale(self) -> float | None:
-        """The correction bound of a residual policy (:mod:`agents.residual`), or None for a pure one."""
+        """The correction bound of a residual policy (:mod:`agents.controllers.residual`), or None for a pure one."""
         for path, kwargs in self.wrappers:
             if path == RESIDUAL:
                 return float(kwargs.get("scale", _parameter_default(wrapper_class(RESIDUAL), "scale")))

@@ -8,7 +8,7 @@ AtmoTether-v0:
   normalize: {norm_obs: true, norm_reward: true, gamma: 0.999}
   # The training distribution: whole-orbit episodes (the default length) with the stress suite's plant
   # randomised, offsets to +/-20 km, a quarter of the starts untrimmed and half with the thrust held (the
-  # paper's scenarios); the LQR agent's slew limit, which the agent keeps (agents/sb3.py).
+  # paper's scenarios); the LQR agent's slew limit, which the agent keeps (agents/controllers/sb3.py).
   env_kwargs:
     altitude_offset_km: 20.0
     density_scale_range: [0.7, 1.3]
@@ -19,7 +19,7 @@ AtmoTether-v0:
     held_thrust_probability: 0.5
     action_rate_limit_per_s: 0.1
   vec_env_wrapper:
-    - agents.shaping.PotentialShaping: {altitude: 100, gamma: 0.999}  # training-only shaping
+    - agents.workbench.shaping.PotentialShaping: {altitude: 100, gamma: 0.999}  # training-only shaping
   n_steps: 256
   batch_size: 2048
   n_epochs: 10

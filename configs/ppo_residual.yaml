@@ -1,4 +1,4 @@
-# Residual PPO on AtmoTether-v0 (a bounded correction on the LQR agent's command, agents/residual.py), in the rl-baselines3-zoo format: it trains unchanged with
+# Residual PPO on AtmoTether-v0 (a bounded correction on the LQR agent's command, agents/controllers/residual.py), in the rl-baselines3-zoo format: it trains unchanged with
 #   python -m rl_zoo3.train --algo ppo --env AtmoTether-v0 --gym-packages tether_env --conf-file configs/ppo_residual.yaml
 # and with this project's trainer (atmotether train --config configs/ppo_residual.yaml --seed 0; agents/config.py).
 AtmoTether-v0:
@@ -8,7 +8,7 @@ AtmoTether-v0:
   normalize: {norm_obs: true, norm_reward: true, gamma: 0.999}
   # The training distribution: whole-orbit episodes (the default length) with the stress suite's plant
   # randomised, offsets to +/-20 km, a quarter of the starts untrimmed and half with the thrust held (the
-  # paper's scenarios). The LQR's slew limit is part of the residual action (agents/residual.py).
+  # paper's scenarios). The LQR's slew limit is part of the residual action (agents/controllers/residual.py).
   env_kwargs:
     altitude_offset_km: 20.0
     density_scale_range: [0.7, 1.3]
@@ -18,8 +18,8 @@ AtmoTether-v0:
     untrimmed_start_probability: 0.25
     held_thrust_probability: 0.5
   vec_env_wrapper:
-    - agents.residual.ResidualLQR: {scale: 0.2}
-    - agents.shaping.PotentialShaping: {altitude: 100, gamma: 0.999}  # training-only shaping
+    - agents.controllers.residual.ResidualLQR: {scale: 0.2}
+    - agents.workbench.shaping.PotentialShaping: {altitude: 100, gamma: 0.999}  # training-only shaping
   n_steps: 256
   batch_size: 2048
   n_epochs: 10

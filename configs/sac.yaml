@@ -17,7 +17,7 @@ AtmoTether-v0:
     held_thrust_probability: 0.5
     action_rate_limit_per_s: 0.1
   vec_env_wrapper:
-    - agents.shaping.PotentialShaping: {altitude: 100, gamma: 0.995}  # training-only shaping
+    - agents.workbench.shaping.PotentialShaping: {altitude: 100, gamma: 0.995}  # training-only shaping
   learning_rate: lin_7.3e-4
   buffer_size: 300000
   batch_size: 256

@@ -1,4 +1,4 @@
-# Residual SAC on AtmoTether-v0 (a bounded correction on the LQR agent's command, agents/residual.py), in the rl-baselines3-zoo format: it trains unchanged with
+# Residual SAC on AtmoTether-v0 (a bounded correction on the LQR agent's command, agents/controllers/residual.py), in the rl-baselines3-zoo format: it trains unchanged with
 #   python -m rl_zoo3.train --algo sac --env AtmoTether-v0 --gym-packages tether_env --conf-file configs/sac_residual.yaml
 # and with this project's trainer (atmotether train --config configs/sac_residual.yaml --seed 0; agents/config.py).
 AtmoTether-v0:
@@ -16,8 +16,8 @@ AtmoTether-v0:
     untrimmed_start_probability: 0.25
     held_thrust_probability: 0.5
   vec_env_wrapper:
-    - agents.residual.ResidualLQR: {scale: 0.2}
-    - agents.shaping.PotentialShaping: {altitude: 100, gamma: 0.995}  # training-only shaping
+    - agents.controllers.residual.ResidualLQR: {scale: 0.2}
+    - agents.workbench.shaping.PotentialShaping: {altitude: 100, gamma: 0.995}  # training-only shaping
   learning_rate: lin_7.3e-4
   buffer_size: 300000
   batch_size: 256

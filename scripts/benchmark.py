@@ -2,7 +2,7 @@
 
     python -m scripts.benchmark [--json PATH] [--quick] [--overwrite]
 
-The flags are :mod:`agents.commands.benchmark`'s (``--help`` lists them); the measurements and the keys of the
+The flags are :mod:`agents.cli.commands.benchmark`'s (``--help`` lists them); the measurements and the keys of the
 results are :mod:`tether_env.benchmark`'s.
 """
 
@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from agents.cli import run_cli, run_command
-from agents.commands import benchmark
+from agents.cli.commands import benchmark
+from agents.cli.common import run_cli, run_command
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:

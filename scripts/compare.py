@@ -2,16 +2,16 @@
 
     python -m scripts.compare --out comparison [--agents ppo,sac] [--lqr-episodes 100]
 
-The flags and the files are :mod:`agents.commands.compare`'s (``--help`` lists them); the analysis (policy
-Jacobians, the implied linear loops, the learning curves) is :mod:`agents.policy_analysis`.
+The flags and the files are :mod:`agents.cli.commands.compare`'s (``--help`` lists them); the analysis (policy
+Jacobians, the implied linear loops, the learning curves) is :mod:`agents.workbench.policy_analysis`.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from agents.cli import run_cli, run_command
-from agents.commands import compare
+from agents.cli.commands import compare
+from agents.cli.common import run_cli, run_command
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:

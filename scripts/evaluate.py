@@ -2,16 +2,16 @@
 
     python -m scripts.evaluate --agents lqr --suite paper --out eval
 
-The flags and the files are :mod:`agents.commands.evaluate`'s (``--help`` lists them); the runner is
-:mod:`agents.runner`, the files :mod:`agents.report`.
+The flags and the files are :mod:`agents.cli.commands.evaluate`'s (``--help`` lists them); the runner is
+:mod:`agents.workbench.runner`, the files :mod:`agents.workbench.report`.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from agents.cli import run_cli, run_command
-from agents.commands import evaluate
+from agents.cli.commands import evaluate
+from agents.cli.common import run_cli, run_command
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:

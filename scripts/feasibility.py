@@ -2,16 +2,16 @@
 
     python -m scripts.feasibility --thrust-law held --out feasibility
 
-The flags and the files are :mod:`agents.commands.feasibility`'s (``--help`` lists them); the study is
-:mod:`agents.feasibility`.
+The flags and the files are :mod:`agents.cli.commands.feasibility`'s (``--help`` lists them); the study is
+:mod:`agents.workbench.feasibility`.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from agents.cli import run_cli, run_command
-from agents.commands import feasibility
+from agents.cli.commands import feasibility
+from agents.cli.common import run_cli, run_command
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:

@@ -2,7 +2,7 @@
 
     python -m scripts.reproduce_paper --out reproduction [--orbits 3] [--orbit-phases 8]
 
-The flags are :mod:`agents.commands.reproduce`'s (``--help`` lists them); the computation, ``report.json``
+The flags are :mod:`agents.cli.commands.reproduce`'s (``--help`` lists them); the computation, ``report.json``
 and its keys are :mod:`tether_env.analysis.report`'s, the figures :mod:`tether_env.analysis.report_figures`'s
 and ``report.md`` :mod:`tether_env.analysis.report_text`'s.
 """
@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from agents.cli import run_cli, run_command
-from agents.commands import reproduce
+from agents.cli.commands import reproduce
+from agents.cli.common import run_cli, run_command
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:

@@ -3,16 +3,16 @@ repository.
 
     python -m scripts.seeds runs/ppo_residual_s* runs/ppo_s* --out seeds [--suite nominal] [--episodes 100]
 
-The flags and the files are :mod:`agents.commands.seeds`'s (``--help`` lists them); the statistics are
-:mod:`agents.seeds`'.
+The flags and the files are :mod:`agents.cli.commands.seeds`'s (``--help`` lists them); the statistics are
+:mod:`agents.workbench.seeds`'.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from agents.cli import run_cli, run_command
-from agents.commands import seeds
+from agents.cli.commands import seeds
+from agents.cli.common import run_cli, run_command
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:

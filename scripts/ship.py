@@ -2,16 +2,16 @@
 
     python -m scripts.ship runs/ppo_s0 [runs/ppo_s1 ...] [--last 10] [--check-steps 20]
 
-The flags are :mod:`agents.commands.ship`'s (``--help`` lists them); the choice, the check and the atomic
-replacement are :mod:`agents.shipping`'s.
+The flags are :mod:`agents.cli.commands.ship`'s (``--help`` lists them); the choice, the check and the atomic
+replacement are :mod:`agents.workbench.shipping`'s.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from agents.cli import run_cli, run_command
-from agents.commands import ship
+from agents.cli.commands import ship
+from agents.cli.common import run_cli, run_command
 
 
 def main(argv: list[str] | None = None) -> Path:

@@ -4,16 +4,17 @@ repository.
     python -m scripts.train --config configs/ppo.yaml [--algo ppo] [--seed N] [--timesteps N] [--out runs/]
     python -m scripts.train --resume runs/ppo_s0 [--timesteps N]
 
-The flags are :mod:`agents.commands.train`'s (``--help`` lists them); the training is :mod:`agents.training`,
-the run folder :mod:`agents.runs`.
+The flags are :mod:`agents.cli.commands.train`'s (``--help`` lists them); the training is
+:mod:`agents.workbench.training`,
+the run folder :mod:`agents.workbench.runs`.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from agents.cli import run_cli, run_command
-from agents.commands import train
+from agents.cli.commands import train
+from agents.cli.common import run_cli, run_command
 
 
 def main(argv: list[str] | None = None) -> Path:

@@ -3,16 +3,16 @@ repository.
 
     python -m scripts.tune --config configs/ppo_residual.yaml --trials 4 [--study NAME] [--storage URL|FILE]
 
-The flags are :mod:`agents.commands.tune`'s (``--help`` lists them); the study, its search spaces and its
-objective :mod:`agents.tuning`; watching it, docs/tuning.md.
+The flags are :mod:`agents.cli.commands.tune`'s (``--help`` lists them); the study, its search spaces and its
+objective :mod:`agents.workbench.tuning`; watching it, docs/tuning.md.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from agents.cli import run_cli, run_command
-from agents.commands import tune
+from agents.cli.commands import tune
+from agents.cli.common import run_cli, run_command
 
 
 def main(argv: list[str] | None = None) -> Path:

@@ -2,7 +2,7 @@
 
 import pytest
 
-from agents.cli import run_cli
+from agents.cli.common import run_cli
 
 
 def cli_error(main, argv, capsys) -> str:

@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 
 from agents import make_agent
-from agents.cli import UserError
-from agents.evaluation import aggregate, suite_episodes
-from agents.lqr import LQRAgent
-from agents.report import METRICS
+from agents.controllers.lqr import LQRAgent
+from agents.errors import UserError
+from agents.workbench.evaluation import aggregate
+from agents.workbench.report import METRICS
+from agents.workbench.suites import suite_episodes
 from scripts import evaluate
 
 
@@ -53,7 +54,7 @@ def test_lqr_needs_the_tether_env():
 def test_unavailable_agents_say_so(monkeypatch, tmp_path):
     import agents
 
-    monkeypatch.setattr(agents, "MODELS_DIR", tmp_path)
+    monkeypatch.setattr(agents.controllers.registry, "MODELS_DIR", tmp_path)
     env = gym.make("AtmoTether-v0")
     with pytest.raises(FileNotFoundError, match="no trained model is shipped"):
         make_agent("ppo", env)
@@ -106,8 +107,8 @@ def test_evaluate_paper_suite_end_to_end(tmp_path):
     assert run["seed"] == 0 and "numpy" in run["versions"]
     for name in run["figures"]:
         assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
-    assert (tmp_path / "episodes.csv").read_text().count("\n") == 3
-    assert "| success_rate | 1 |" in (tmp_path / "results.md").read_text()
+    assert (tmp_path / "episodes.csv").read_text().count("\n") == 5  # the LQR and the trim baseline
+    assert "| success_rate | 1 | 0 |" in (tmp_path / "results.md").read_text()
 
 
 def test_evaluate_is_deterministic_across_worker_counts(tmp_path):

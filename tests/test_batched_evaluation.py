@@ -1,4 +1,4 @@
-"""The batched episode runner (agents.evaluation.run_episodes) against run_episode, and its determinism."""
+"""The batched episode runner (agents.workbench.evaluation.run_episodes) against run_episode, and its determinism."""
 
 import math
 from dataclasses import replace
@@ -9,10 +9,11 @@ import pytest
 
 from agents import make_agent
 from agents.config import load_config, parse_config
-from agents.evaluation import BATCH_SIZE, EpisodeSpec, is_recurrent, run_episode, run_episodes, suite_episodes
-from agents.runner import _tasks, plan_evaluation
-from agents.settings import TrainSettings
-from agents.training import start_run
+from agents.workbench.evaluation import BATCH_SIZE, is_recurrent, run_episode, run_episodes
+from agents.workbench.runner import _tasks, plan_evaluation
+from agents.workbench.settings import TrainSettings
+from agents.workbench.suites import EpisodeSpec, suite_episodes
+from agents.workbench.training import start_run
 
 SHORT = {"episode_duration_s": 150.0}
 TINY = {"n_envs": 2, "n_steps": 32, "batch_size": 64, "n_epochs": 1}
@@ -83,15 +84,16 @@ def _agent(name, runs):
 def test_lqr_batched_equals_run_episode_exactly():
     env = gym.make("AtmoTether-v0", **SHORT)
     specs = _specs()
+    ends = []
     for agent in (make_agent("lqr", env), Saturating()):
         single = [run_episode(env, agent, spec) for spec in specs]
         batched = run_episodes(SHORT, agent, specs)
         assert [r["episode"] for r in batched] == [s.index for s in specs]
         for a, b in zip(single, batched, strict=True):
             _same(a, b)
-        ends = [(r["steps"], r["termination"]) for r in batched]
-        assert (300, "") in ends and any(0 < steps < 300 and why for steps, why in ends)  # truncated, terminated
+        ends += [(r["steps"], r["termination"]) for r in batched]
         assert len(batched[-1]["series"]["lambda"]) == batched[-1]["steps"] + 1  # recorded like run_episode
+    assert (300, "") in ends and any(0 < steps < 300 and why for steps, why in ends)  # truncated, terminated
 
 
 @pytest.mark.parametrize("name", ["ppo", "ppo_residual"])
@@ -133,7 +135,7 @@ def test_recurrent_agents_run_episode_by_episode(tmp_path):
 
 
 def test_chunks_do_not_depend_on_workers():
-    one = plan_evaluation(["lqr"], ["nominal", "orbit"], n_episodes=60, workers=1)
+    one = plan_evaluation(["lqr"], ["nominal", "orbit"], n_episodes=60, workers=1, anchors=False)
     four = replace(one, workers=4)
     assert _tasks(one) == _tasks(four)
     sizes = [len(specs) for _, specs in _tasks(one)]

@@ -9,8 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from agents import cli
-from agents.cli import COMMANDS, UserError, build_parser, command_module, command_parser, prepare_output_folder
+from agents.cli import main as cli
+from agents.cli.common import command_parser, prepare_output_folder
+from agents.cli.main import COMMANDS, build_parser
+from agents.errors import UserError
 from tether_env import provenance
 
 REPO = Path(__file__).resolve().parent.parent
@@ -55,7 +57,7 @@ def test_every_subcommand_has_help_from_any_folder(tmp_path, command):
 def test_the_subcommands_and_the_scripts_share_their_flags():
     subparsers = next(a for a in build_parser()._actions if a.dest == "_command").choices
     for name in COMMANDS:
-        script = command_parser(command_module(name))
+        script = command_parser(COMMANDS[name])
         assert [a.option_strings or [a.dest] for a in subparsers[name]._actions] == [
             a.option_strings or [a.dest] for a in script._actions
         ]

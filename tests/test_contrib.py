@@ -6,9 +6,10 @@ import pytest
 
 from agents import make_agent
 from agents.config import load_config, parse_config
-from agents.evaluation import EpisodeSpec, run_episode
-from agents.settings import TrainSettings
-from agents.training import start_run
+from agents.workbench.evaluation import run_episode
+from agents.workbench.settings import TrainSettings
+from agents.workbench.suites import EpisodeSpec
+from agents.workbench.training import start_run
 
 SHORT = {"episode_duration_s": 20.0}
 SMALL = {

@@ -12,7 +12,7 @@ from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 
 import tether_env
-from agents.lqr import LQRAgent
+from agents.controllers.lqr import LQRAgent
 from tether_env.envs import atmotether
 from tether_env.envs.atmotether import RENDER_HISTORY_STEPS, AtmoTetherEnv
 

@@ -7,9 +7,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import agents.lqr
-import agents.sb3
-import agents.shaping
+import agents.controllers.lqr
+import agents.controllers.sb3
+import agents.workbench.shaping
 import tether_env
 from tether_env.envs import atmotether, kernels, sb3, vector
 from tether_env.envs.atmotether import AtmoTetherTask, EpisodeStart
@@ -30,10 +30,11 @@ from tether_env.physics.state import PHI, R
 
 def test_every_user_imports_the_one_module():
     assert atmotether.OBSERVATION_SCALE is OBSERVATION_SCALE and vector.OBSERVATION_SCALE is OBSERVATION_SCALE
-    assert atmotether.state_deviation is state_deviation and agents.shaping.state_deviation is state_deviation
-    assert agents.lqr.slew_limited is slew_limited and agents.sb3.slew_limited is slew_limited
-    assert (agents.lqr.SIN_PSI, agents.lqr.COS_PSI, agents.lqr.N_OBS) == (SIN_PSI, COS_PSI, N_OBS)
-    assert not hasattr(agents.lqr, "_SIN_PSI") and not hasattr(kernels, "STATE_BOUND")  # no second definitions
+    assert atmotether.state_deviation is state_deviation and agents.workbench.shaping.state_deviation is state_deviation
+    assert agents.controllers.lqr.slew_limited is slew_limited and agents.controllers.sb3.slew_limited is slew_limited
+    lqr = agents.controllers.lqr
+    assert (lqr.SIN_PSI, lqr.COS_PSI, lqr.N_OBS) == (SIN_PSI, COS_PSI, N_OBS)
+    assert not hasattr(lqr, "_SIN_PSI") and not hasattr(kernels, "STATE_BOUND")  # no second definitions
     assert sb3.check_seed is tether_env.envs.validation.check_seed
     assert len(OBSERVATION_NAMES) == N_OBS and OBSERVATION_NAMES[PREVIOUS_LAMBDA] == "previous_lambda"
     assert (SIN_PSI, COS_PSI, PREVIOUS_LAMBDA) == (7, 8, 9)

@@ -6,8 +6,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from agents.evaluation import PHASE_BINS, EpisodeSpec, aggregate, phase_bins, run_episode, suite_episodes
-from agents.lqr import LQRAgent
+from agents.controllers.lqr import LQRAgent
+from agents.workbench.evaluation import PHASE_BINS, aggregate, phase_bins, run_episode
+from agents.workbench.suites import EpisodeSpec, suite_episodes
 from tether_env.analysis.disturbance import bulge_input, bulge_regulator
 from tether_env.analysis.equilibrium import equilibrium_at
 from tether_env.analysis.linearize import linear_rhs, linearize
@@ -170,7 +171,7 @@ def test_orbit_aggregate_reports_phase_bins_worst_bin_and_fig11():
 
 
 def test_feasibility_search_never_does_worse_than_the_reference():
-    from agents.feasibility import objective, optimise_correction
+    from agents.workbench.feasibility import objective, optimise_correction
 
     options = {"bulge_apex_longitude_rad": 1.0, "altitude_offset_km": 5.0}
     env_kwargs = {"thrust_law": "held", "episode_duration_s": 60.0}

@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from agents.cli import UserError
+from agents.errors import UserError
 from scripts import reproduce_paper
 
 ROW_KEYS = {

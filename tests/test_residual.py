@@ -1,4 +1,4 @@
-"""Residual agents: a bounded learned correction on the LQR agent's command (agents/residual.py)."""
+"""Residual agents: a bounded learned correction on the LQR agent's command (agents/controllers/residual.py)."""
 
 import gymnasium as gym
 import numpy as np
@@ -6,10 +6,10 @@ import pytest
 
 from agents import make_agent
 from agents.config import load_config
-from agents.lqr import LQRAgent
-from agents.residual import ResidualAgent, ResidualLQR, residual_command
-from agents.sb3 import SB3Agent, load_policy_agent
-from agents.training import build_model, make_env, start_run
+from agents.controllers.lqr import LQRAgent
+from agents.controllers.residual import ResidualAgent, ResidualLQR, residual_command
+from agents.controllers.sb3 import SB3Agent, load_policy_agent
+from agents.workbench.training import build_model, make_env, start_run
 from tether_env.envs.observation import PREVIOUS_LAMBDA
 from tether_env.envs.sb3 import AtmoTetherSB3VecEnv
 
@@ -83,7 +83,7 @@ def test_correction_is_bounded_and_slew_limited():
 
 
 def test_a_trained_residual_run_loads_as_a_residual_agent(tmp_path):
-    from agents.settings import TrainSettings
+    from agents.workbench.settings import TrainSettings
 
     cfg = load_config("configs/ppo_residual.yaml")
     raw = cfg.raw

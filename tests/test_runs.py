@@ -1,12 +1,15 @@
-"""The run-folder format (agents/runs.py): normalisation statistics as plain arrays, the evaluation history,
+"""The run-folder format (agents/workbench/runs.py): normalisation statistics as plain arrays, the evaluation history,
 the lock, and the command-line helper."""
 
 import numpy as np
 import pytest
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents import runs
-from agents.cli import ArgumentParser, UserError, run_cli
+from agents import errors
+from agents.cli.common import ArgumentParser, run_cli
+from agents.controllers import model_folder
+from agents.errors import UserError
+from agents.workbench import runs
 from tether_env.envs.sb3 import AtmoTetherSB3VecEnv
 
 
@@ -34,10 +37,10 @@ def _state(venv: VecNormalize) -> dict:
 def test_normalization_npz_round_trips_a_vecnormalize_exactly(tmp_path, norm_reward):
     source = _trained_vecnormalize(norm_reward=norm_reward)
     path = tmp_path / "normalization.npz"
-    runs.NormalizationStats.from_vecnormalize(source).save(path)
+    model_folder.NormalizationStats.from_vecnormalize(source).save(path)
     with np.load(path, allow_pickle=False) as npz:  # plain arrays: no pickle needed, none possible
         assert all(npz[key].dtype != object for key in npz.files)
-    loaded = runs.NormalizationStats.load(path)
+    loaded = model_folder.NormalizationStats.load(path)
     rebuilt = loaded.wrap(AtmoTetherSB3VecEnv(3), training=False)
     assert _state(rebuilt) == _state(source)
     obs = np.random.default_rng(1).normal(0.0, 3.0, (200, 10)).astype(np.float32)
@@ -49,22 +52,22 @@ def test_normalization_npz_round_trips_a_vecnormalize_exactly(tmp_path, norm_rew
 
 def test_a_pickled_vecnormalize_converts_exactly(tmp_path):
     source = _trained_vecnormalize()
-    source.save(str(tmp_path / runs.LEGACY_NORMALIZATION))
-    runs.convert_vecnormalize_pickle(tmp_path)
-    loaded = runs.NormalizationStats.load(tmp_path / runs.NORMALIZATION)
+    source.save(str(tmp_path / model_folder.LEGACY_NORMALIZATION))
+    model_folder.convert_vecnormalize_pickle(tmp_path)
+    loaded = model_folder.NormalizationStats.load(tmp_path / model_folder.NORMALIZATION)
     assert _state(loaded.wrap(AtmoTetherSB3VecEnv(3), training=False)) == _state(source)
 
 
 def test_a_broken_statistics_file_is_an_error_naming_it(tmp_path):
     path = tmp_path / "normalization.npz"
     path.write_bytes(b"PK\x03\x04 truncated")
-    with pytest.raises(runs.RunFolderError, match=r"normalization\.npz is not a readable npz file"):
-        runs.NormalizationStats.load(path)
+    with pytest.raises(errors.RunFolderError, match=r"normalization\.npz is not a readable npz file"):
+        model_folder.NormalizationStats.load(path)
     np.savez(path, obs_mean=np.zeros(10))
-    with pytest.raises(runs.RunFolderError, match="is not a normalisation file of format 1"):
-        runs.NormalizationStats.load(path)
-    stats = runs.NormalizationStats.from_vecnormalize(_trained_vecnormalize())
-    with pytest.raises(runs.RunFolderError, match=r"shape \(10,\) do not fit observations of shape \(3,\)"):
+    with pytest.raises(errors.RunFolderError, match="is not a normalisation file of format 1"):
+        model_folder.NormalizationStats.load(path)
+    stats = model_folder.NormalizationStats.from_vecnormalize(_trained_vecnormalize())
+    with pytest.raises(errors.RunFolderError, match=r"shape \(10,\) do not fit observations of shape \(3,\)"):
         import gymnasium as gym
         from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -90,7 +93,7 @@ def test_the_evaluation_history_is_one_record_for_both_files(tmp_path):
 
 def test_the_lock_is_exclusive_and_released(tmp_path):
     with runs.locked(tmp_path):
-        with pytest.raises(runs.RunLockedError, match=r"is in use by process \d+"):
+        with pytest.raises(errors.RunLockedError, match=r"is in use by process \d+"):
             with runs.locked(tmp_path):
                 pass
     with runs.locked(tmp_path):  # released

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 import yaml
 
-from agents import seeds
-from agents.cli import MissingFileError, UserError
-from agents.shipping import choose_run, config_stem, ship_name
+from agents.errors import MissingFileError, UserError
+from agents.workbench import seeds
+from agents.workbench.shipping import choose_run, config_stem, ship_name
 from scripts import seeds as seeds_script
 from scripts import ship
 from tests.helpers import cli_error
@@ -172,13 +172,6 @@ def test_config_summary_and_the_markdown_tables():
     assert "nominal suite (100 episodes" in md and "LQR mean return 5" in md
 
 
-def test_the_command_knows_the_suites():
-    from agents.commands import seeds as command
-    from agents.evaluation import SUITES
-
-    assert command.SUITES == SUITES
-
-
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
@@ -221,7 +214,7 @@ def test_seeds_mistakes_are_one_line(tmp_path, capsys, argv, message):
 def test_ship_as_refuses_names_that_do_not_fit(tmp_path, monkeypatch, capsys, stem, extra, message):
     import agents
 
-    monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
+    monkeypatch.setattr(agents.controllers.registry, "MODELS_DIR", tmp_path / "models")
     run = _fake_run(tmp_path / "runs", stem, 0, [1.0], algorithm="ppo_lstm" if stem == "ppo_lstm" else None)
     assert message in cli_error(ship.main, [str(run), *extra], capsys)
     assert not (tmp_path / "models").exists()
@@ -230,7 +223,7 @@ def test_ship_as_refuses_names_that_do_not_fit(tmp_path, monkeypatch, capsys, st
 def test_ship_refuses_runs_of_several_configs_naming_them(tmp_path, monkeypatch, capsys):
     import agents
 
-    monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
+    monkeypatch.setattr(agents.controllers.registry, "MODELS_DIR", tmp_path / "models")
     a = _fake_run(tmp_path / "runs", "ppo", 0, [1.0])
     b = _fake_run(tmp_path / "runs", "ppo_residual", 1, [2.0])  # the same algorithm, another config
     message = cli_error(ship.main, [str(a), str(b)], capsys)
@@ -262,9 +255,9 @@ class _LinearCorrection:
 def test_a_residual_agents_command_and_gain_are_the_whole_controllers():
     import gymnasium as gym
 
-    from agents.lqr import LQRAgent
-    from agents.policy_analysis import policy_gain
-    from agents.residual import ResidualAgent, residual_command
+    from agents.controllers.lqr import LQRAgent
+    from agents.controllers.residual import ResidualAgent, residual_command
+    from agents.workbench.policy_analysis import policy_gain
 
     env = gym.make(ENV)
     task = env.unwrapped.task
@@ -293,8 +286,8 @@ TINY = {"n_envs": 4, "n_steps": 128, "batch_size": 256, "n_epochs": 2}
 def _tiny_run(root: Path, stem: str, seed: int) -> Path:
     """A real 2-rollout PPO run (1024 steps, 100-s episodes) of ``configs/<stem>.yaml``, in ``root/runs``."""
     from agents.config import load_config
-    from agents.settings import TrainSettings
-    from agents.training import start_run
+    from agents.workbench.settings import TrainSettings
+    from agents.workbench.training import start_run
 
     raw = yaml.safe_load(open(f"configs/{stem}.yaml"))
     raw[ENV].update(TINY)
@@ -318,10 +311,10 @@ def _short_episodes(monkeypatch, duration_s: float = 200.0) -> None:
     that the command runs end to end in seconds; the runner makes each episode's environment from them."""
     from dataclasses import replace
 
-    from agents import evaluation, runner
+    from agents.workbench import runner, suites
 
     def short(*args, **kwargs):
-        specs = evaluation.suite_episodes(*args, **kwargs)
+        specs = suites.suite_episodes(*args, **kwargs)
         return [replace(spec, env_kwargs={**spec.env_kwargs, "episode_duration_s": duration_s}) for spec in specs]
 
     monkeypatch.setattr(runner, "suite_episodes", short)
@@ -338,7 +331,7 @@ def test_seeds_end_to_end_on_tiny_runs(tmp_path, monkeypatch, tiny_runs, capsys)
     assert list(report["configs"]) == ["ppo_residual", "ppo"]
     with (out / "episodes.csv").open() as fh:
         episodes = list(csv.DictReader(fh))
-    assert len(episodes) == 4 * 2  # the LQR and three seeds, on the same two episodes
+    assert len(episodes) == 5 * 2  # the LQR, the trim baseline and three seeds, on the same two episodes
     lqr = {e["episode"]: float(e["return"]) for e in episodes if e["agent"] == "lqr"}
     for row in report["runs"]:
         mine = [
@@ -361,11 +354,11 @@ def test_ship_as_and_compare_a_residual_run(tmp_path, monkeypatch, tiny_runs):
 
     import agents
     from agents import make_agent
-    from agents.policy_analysis import shipped_agents
-    from agents.residual import ResidualAgent
+    from agents.controllers.registry import shipped_agents
+    from agents.controllers.residual import ResidualAgent
     from scripts import compare
 
-    monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
+    monkeypatch.setattr(agents.controllers.registry, "MODELS_DIR", tmp_path / "models")
     assert shipped_agents() == []
     target = ship.main([str(tiny_runs[0]), str(tiny_runs[1]), "--last", "2"])  # ships as its config stem
     assert target == tmp_path / "models" / "ppo_residual"

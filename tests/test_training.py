@@ -13,8 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
-from agents import runs
-from agents.cli import MissingFileError, UserError
+from agents import errors
 from agents.config import (
     ALGORITHMS,
     POLICIES,
@@ -32,8 +31,11 @@ from agents.config import (
     parse_policy_kwargs,
     wrapper_class,
 )
-from agents.sb3 import SB3Agent
-from agents.shipping import validation_score
+from agents.controllers import model_folder
+from agents.controllers.sb3 import SB3Agent
+from agents.errors import MissingFileError, UserError
+from agents.workbench import runs
+from agents.workbench.shipping import validation_score
 from scripts import ship, train
 from tests.helpers import cli_error
 
@@ -354,7 +356,10 @@ def _with_wrappers(name: str, wrappers) -> dict:
 @pytest.mark.parametrize(
     ("wrappers", "pattern"),
     [
-        (["agents.shaping.Nope"], r"vec_env_wrapper 'agents.shaping.Nope' is not one of \['agents.shaping"),
+        (
+            ["agents.workbench.shaping.Nope"],
+            r"vec_env_wrapper 'agents.workbench.shaping.Nope' is not one of \['agents.workbench.shaping",
+        ),
         ([{"stable_baselines3.common.vec_env.VecFrameStack": {"n_stack": 2}}], "VecFrameStack' is not one of"),
         ([{"os.system": {"command": "true"}}], "vec_env_wrapper 'os.system' is not one of"),
         ([{SHAPING: {"altitude": 1, "gamma": 0.999, "weight": 1}}], rf"{SHAPING}: unknown keyword\(s\) \['weight'\]"),
@@ -399,7 +404,7 @@ def test_vec_env_wrapper_forms_the_zoo_reads():
 
 
 def test_shaping_reads_its_bound_from_the_environment():
-    from agents.shaping import PotentialShaping
+    from agents.workbench.shaping import PotentialShaping
     from tether_env.envs.sb3 import AtmoTetherSB3VecEnv
 
     venv = PotentialShaping(AtmoTetherSB3VecEnv(2, max_altitude_error_km=25.0), altitude=1.0)
@@ -542,7 +547,7 @@ def test_resume_extends_the_run_to_the_new_budget(tmp_path, ppo_run):
     assert evaluations["timesteps"].tolist() == [512, 1024, 1536, 2048] and evaluations["results"].shape == (4, 2)
     assert [c.timesteps for c in runs.checkpoints(run)] == [2048, 1536, 1024, 512]  # and checkpoint frequency
     assert _info(run)["resumes"][0]["from_timesteps"] == 1024
-    with pytest.raises(runs.RunFolderError, match="nothing to resume; extend it with --timesteps N, N > 2048"):
+    with pytest.raises(errors.RunFolderError, match="nothing to resume; extend it with --timesteps N, N > 2048"):
         train.main(["--resume", str(run), "--no-progress"])
 
 
@@ -581,7 +586,7 @@ def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path, ppo_run, ca
     assert _info(run)["resumes"][0]["from_timesteps"] == 512 and _info(run)["timesteps_done"] == 1536
     for ckpt in runs.checkpoints(run):
         ckpt.model.write_bytes(b"")
-    with pytest.raises(runs.RunFolderError, match="no checkpoint loads"):
+    with pytest.raises(errors.RunFolderError, match="no checkpoint loads"):
         train.main(["--resume", str(run), "--timesteps", "4096", "--no-progress"])
 
 
@@ -602,7 +607,7 @@ def test_a_run_folder_in_use_is_refused(tmp_path, ppo_run, capsys):
 
 
 def test_existing_run_is_not_overwritten(tmp_path, ppo_run):
-    with pytest.raises(runs.RunFolderError, match="exists: continue it with --resume"):
+    with pytest.raises(errors.RunFolderError, match="exists: continue it with --resume"):
         train.main(["--config", _tiny_config(tmp_path, "ppo"), "--out", str(ppo_run.parent), "--no-progress"])
 
 
@@ -689,7 +694,7 @@ def test_an_incomplete_model_folder_is_refused_naming_the_file(tmp_path, monkeyp
         SB3Agent(run)
     with pytest.raises(MissingFileError, match=message):
         make_agent(f"mine={run}", None)
-    monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
+    monkeypatch.setattr(agents.controllers.registry, "MODELS_DIR", tmp_path / "models")
     assert message in cli_error(ship.main, [str(run)], capsys)
     assert not (tmp_path / "models").exists()
 
@@ -709,9 +714,9 @@ def test_ship_and_compare_a_trained_policy(tmp_path, monkeypatch, ppo_run):
     from agents import make_agent
     from scripts import compare
 
-    monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
+    monkeypatch.setattr(agents.controllers.registry, "MODELS_DIR", tmp_path / "models")
     target = ship.main([str(ppo_run)])
-    assert sorted(p.name for p in target.iterdir()) == sorted(runs.read_model_folder(ppo_run).files)
+    assert sorted(p.name for p in target.iterdir()) == sorted(model_folder.read_model_folder(ppo_run).files)
     env = gym.make(ENV)
     agent = make_agent("ppo", env)
     obs, _ = env.reset(seed=0)
@@ -725,7 +730,7 @@ def test_ship_and_compare_a_trained_policy(tmp_path, monkeypatch, ppo_run):
 def test_ship_refuses_a_model_that_does_not_load_and_replaces_nothing(tmp_path, monkeypatch, ppo_run, capsys):
     import agents
 
-    monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
+    monkeypatch.setattr(agents.controllers.registry, "MODELS_DIR", tmp_path / "models")
     shipped = ship.main([str(ppo_run)])
     before = {p.name: p.read_bytes() for p in shipped.iterdir()}
     broken = _copy(ppo_run, tmp_path / "broken")
@@ -739,7 +744,7 @@ def test_ship_refuses_a_model_that_does_not_load_and_replaces_nothing(tmp_path, 
 def test_ship_chooses_among_seeds_by_their_last_training_evaluations(tmp_path, monkeypatch, ppo_run):
     import agents
 
-    monkeypatch.setattr(agents, "MODELS_DIR", tmp_path / "models")
+    monkeypatch.setattr(agents.controllers.registry, "MODELS_DIR", tmp_path / "models")
     runs_ = [ppo_run, _train(tmp_path, "ppo", seed=1)]
     scores = [validation_score(run, 2) for run in runs_]
     target = ship.main([*map(str, runs_), "--last", "2"])
@@ -755,7 +760,7 @@ def test_evaluate_a_run_directory_beside_the_lqr(tmp_path, ppo_run):
     out = tmp_path / "eval"
     argv = ["--agents", f"lqr,mine={ppo_run}", "--suite", "nominal", "--episodes", "2", "--workers", "1", "--out"]
     results = evaluate.main([*argv, str(out)])
-    assert set(results["nominal"]) == {"lqr", "mine"}
+    assert set(results["nominal"]) == {"lqr", "mine", "trim"}
     assert "paired_return_difference_vs_lqr" in results["nominal"]["mine"]
     with pytest.raises(UserError, match="a label other than"):
         evaluate.main(["--agents", f"ppo={ppo_run}", "--out", str(out)])  # a label must not hide a shipped agent
@@ -784,7 +789,7 @@ def test_shipped_models_load_and_act(name):
         if terminated or truncated:
             obs, _ = env.reset()
     assert np.std(actions) > 0.0  # it reacts to what it observes
-    cfg = runs.read_model_folder(folder).config  # the config it was trained with, in today's format
+    cfg = model_folder.read_model_folder(folder).config  # the config it was trained with, in today's format
     assert json.loads((folder / "run.json").read_text())["timesteps_done"] == cfg.timesteps_to_train(0)
 
 
@@ -807,7 +812,7 @@ def test_shaping_adds_a_telescoping_potential(weight):
     time limit cuts it and to -Phi(s_0) when it terminates: the shaping cannot change which policy is best."""
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
-    from agents.shaping import PotentialShaping
+    from agents.workbench.shaping import PotentialShaping
     from tether_env.envs.sb3 import AtmoTetherSB3VecEnv
 
     class Recorder(VecEnvWrapper):

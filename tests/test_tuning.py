@@ -1,4 +1,5 @@
-"""Hyperparameter studies (agents/tuning.py, ``atmotether tune``): worker processes sharing a study in a journal
+"""Hyperparameter studies (agents/workbench/tuning.py, ``atmotether tune``): worker processes sharing a study in a
+journal
 file and in a PostgreSQL server, the best trial written as a config that reproduces it, the search spaces, the
 sampler's seeding, pruning, and mistakes as one line."""
 
@@ -18,11 +19,11 @@ import pytest
 import yaml
 from optuna.trial import TrialState
 
-from agents import runs, tuning
-from agents.cli import run_cli
+from agents.cli.common import run_cli
 from agents.config import RESIDUAL, SHAPING, load_config, parse_config, parse_policy_kwargs
-from agents.settings import TrainSettings
-from agents.training import start_run
+from agents.workbench import runs, tuning
+from agents.workbench.settings import TrainSettings
+from agents.workbench.training import start_run
 from scripts import tune
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -247,12 +248,12 @@ def test_policy_kwargs_strings_round_trip():
 
 
 def test_the_objective_s_episodes_are_neither_the_suites_nor_training_ones():
-    from agents.evaluation import SUITES, suite_episodes
-    from agents.training import EVAL_ENVS, EVAL_SEED_OFFSET
+    from agents.workbench.suites import SUITE_SPECS, suite_episodes
+    from agents.workbench.training import EVAL_ENVS, EVAL_SEED_OFFSET
 
     seeds = range(100)
     objective = {seed + EVAL_SEED_OFFSET + i for seed in seeds for i in range(EVAL_ENVS)}
-    suites = {spec.seed for suite in SUITES for master in range(3) for spec in suite_episodes(suite, master)}
+    suites = {spec.seed for suite in SUITE_SPECS for master in range(3) for spec in suite_episodes(suite, master)}
     training = {seed + i for seed in seeds for i in range(256)}  # seed + i for environment i
     assert not objective & suites and not objective & training
 

@@ -9,7 +9,7 @@ from gymnasium.error import ResetNeeded
 from gymnasium.vector import AutoresetMode
 
 import tether_env  # noqa: F401
-from agents.lqr import LQRAgent
+from agents.controllers.lqr import LQRAgent
 from tether_env.envs.sb3 import AtmoTetherSB3VecEnv
 from tether_env.envs.vector import AtmoTetherVectorEnv
 from tether_env.physics import core

@@ -1,8 +1,8 @@
-# The best trial of the Optuna study 'ppo_residual' (atmotether tune, agents/tuning.py): trial 5 of 6 finished,
+# The best trial of the Optuna study 'ppo_residual' (atmotether tune, agents/workbench/tuning.py): trial 5 of 6 finished,
 # objective 3579.2 (the mean evaluation return on the training distribution after 147456 steps), git
 # eebe4992bbc747a1c3ee996c686c584766669709+dirty. It is configs/ppo_residual.yaml with learning_rate, n_steps,
 # batch_size, gamma, gae_lambda, ent_coef, clip_range, policy_kwargs.log_std_init, policy_kwargs.net_arch,
-# normalize.gamma, agents.residual.ResidualLQR: scale, agents.shaping.PotentialShaping: gamma replaced.
+# normalize.gamma, agents.controllers.residual.ResidualLQR: scale, agents.workbench.shaping.PotentialShaping: gamma replaced.
 # Algorithm ppo:
 #   atmotether train --config tune/ppo_residual_best.yaml --algo ppo --seed 0
 AtmoTether-v0:
@@ -19,8 +19,8 @@ AtmoTether-v0:
     untrimmed_start_probability: 0.25
     held_thrust_probability: 0.5
   vec_env_wrapper:
-  - agents.residual.ResidualLQR: {scale: 0.126}
-  - agents.shaping.PotentialShaping: {altitude: 100, gamma: 0.98}
+  - agents.controllers.residual.ResidualLQR: {scale: 0.126}
+  - agents.workbench.shaping.PotentialShaping: {altitude: 100, gamma: 0.98}
   n_steps: 256
   batch_size: 1024
   n_epochs: 10

@@ -24,7 +24,7 @@ AtmoTether-v0:
     held_thrust_probability: 0.5
     action_rate_limit_per_s: 0.1
   vec_env_wrapper:
-  - agents.shaping.PotentialShaping:
+  - agents.workbench.shaping.PotentialShaping:
       altitude: 100
       gamma: 0.999
   n_steps: 256

@@ -23,9 +23,9 @@ AtmoTether-v0:
     untrimmed_start_probability: 0.25
     held_thrust_probability: 0.5
   vec_env_wrapper:
-  - agents.residual.ResidualLQR:
+  - agents.controllers.residual.ResidualLQR:
       scale: 0.2
-  - agents.shaping.PotentialShaping:
+  - agents.workbench.shaping.PotentialShaping:
       altitude: 100
       gamma: 0.999
   n_steps: 256

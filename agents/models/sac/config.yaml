@@ -23,7 +23,7 @@ AtmoTether-v0:
     held_thrust_probability: 0.5
     action_rate_limit_per_s: 0.1
   vec_env_wrapper:
-  - agents.shaping.PotentialShaping:
+  - agents.workbench.shaping.PotentialShaping:
       altitude: 100
       gamma: 0.995
   learning_rate: lin_7.3e-4

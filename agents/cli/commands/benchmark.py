@@ -1,0 +1,46 @@
+"""Speed of the simulation, against Gymnasium's CartPole-v1 measured in the same run.
+
+    atmotether benchmark [--json PATH] [--quick]        (or: python -m scripts.benchmark ...)
+
+Prints a table and writes, with ``--json``, the keys ``cartpole_steps_per_s``, ``single_env_steps_per_s``,
+``single_env_ratio_to_cartpole``, ``vector_env_steps_per_s`` (``{N: value}`` for N = 1, 16, 256, 1024),
+``rk4_substeps_per_s`` (the batched core at N = 1024), ``ppo_fps`` and ``ppo_fps_cartpole`` (the same PPO
+settings on both), ``ppo_fps_by_torch_threads``, ``control_period_s`` and ``substeps``, plus the machine.
+Each rate is the best of a few repeats, so that a busy moment of the machine does not set it
+(:mod:`tether_env.benchmark`). An existing ``--json`` file is refused unless ``--overwrite`` is given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+from agents.errors import UserError
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags of ``benchmark``."""
+    parser.add_argument("--json", type=Path, default=None, help="also write the results here")
+    parser.add_argument("--quick", action="store_true", help="fewer steps and repeats (for tests)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
+
+
+def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
+    """Measure, print the table and write ``--json``; the results."""
+    from tether_env.benchmark import benchmark_table, run_benchmark
+
+    path: Path | None = args.json
+    if path is not None and (path.is_dir() or (path.exists() and not args.overwrite)):
+        what = "is a folder" if path.is_dir() else "exists: give --overwrite to replace it"
+        raise UserError(f"--json {path} {what}")
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
+    results = run_benchmark(args.quick)
+    print("\n" + benchmark_table(results))
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(results, indent=1))
+        print(f"\nwritten to {path}")
+    return results

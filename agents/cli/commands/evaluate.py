@@ -1,0 +1,92 @@
+"""Evaluate agents on AtmoTether-v0, paired on the same episodes.
+
+    atmotether evaluate --agents lqr --suite paper --out eval        (or: python -m scripts.evaluate ...)
+
+``--suite`` is ``paper`` (the paper's Fig. 10 and 11 scenarios), ``nominal`` (100 episodes of the default
+distribution), ``stress`` (offsets up to +/-20 km, bulge up to 40%, density scale +/-30%, and a plant whose
+``r_cp`` and ``I_p`` differ by up to 15% from the model the controllers were designed on), ``orbit`` (100
+episodes with the bulge apex stratified over the orbit, and paper-fig11) or ``all``.
+Writes ``results.json`` (``{suite: {agent: {metric: value}}}``), ``episodes.csv`` (one row per episode),
+``results.md`` (the table), ``run.json`` (command, seed, code version, package versions), and for the paper
+suite ``paper-fig10.png``, ``paper-fig11.png`` (time histories, agents overlaid) and a rendered frame per
+agent. Deterministic for a given ``--seed``; episodes are spread over ``--workers`` processes. A non-empty
+``--out`` is refused unless ``--overwrite`` is given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+from pathlib import Path
+from typing import Any
+
+from agents.cli.common import add_output_arguments, check_at_least, check_seed, prepare_output_folder, split_list
+from agents.controllers.registry import AGENT_SPECS
+from agents.errors import UserError
+from agents.workbench.suites import ALL, SUITE_SPECS
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags of ``evaluate``."""
+    parser.add_argument(
+        "--agents",
+        default="lqr",
+        help=f"comma-separated: registered agents ({','.join(AGENT_SPECS)}), LABEL=MODEL_DIR (a trained run) or "
+        "LABEL=package.module:attribute (a policy of your own: a callable obs -> action, or an object with predict)",
+    )
+    parser.add_argument(
+        "--suite",
+        default="paper",
+        choices=[*SUITE_SPECS, ALL],
+        help=(
+            "; ".join(f"{name}: {spec.description}" for name, spec in SUITE_SPECS.items()) + f"; {ALL}: every suite"
+        ).replace("%", "%%"),
+    )
+    add_output_arguments(parser, Path("eval"), "the results")
+    parser.add_argument("--seed", type=int, default=0, help="master seed of the suites' episodes, >= 0 (default 0)")
+    parser.add_argument("--episodes", type=int, default=None, help="episodes per random suite (default 100)")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: the cores)")
+    parser.add_argument(
+        "--tether-length-km", type=float, default=None, help="tether length of the random suites (default 300)"
+    )
+    parser.add_argument(
+        "--thrust-law",
+        default=None,
+        choices=["held", "bulge_tracking"],
+        help="the orbiter's thrust in the random suites (default: the environment's, bulge_tracking)",
+    )
+
+
+def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
+    """Evaluate, write the files into ``--out`` and print the table; the results (``results.json``)."""
+    from agents.workbench.report import write_evaluation
+    from agents.workbench.runner import plan_evaluation, run_evaluation
+    from agents.workbench.suites import expand_suites
+
+    agents = split_list("--agents", args.agents)
+    check_seed("--seed", args.seed)
+    check_at_least("--workers", args.workers, 1)
+    check_at_least("--episodes", args.episodes, 1)
+    try:  # fail fast, before any worker starts, on a bad environment keyword or an agent that cannot be built
+        plan = plan_evaluation(
+            agents,
+            expand_suites(args.suite),
+            args.seed,
+            args.episodes,
+            args.tether_length_km,
+            args.workers,
+            args.thrust_law,
+        )
+    except ValueError as err:
+        raise UserError(f"{err}") from None
+    prepare_output_folder(args.out, args.overwrite)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
+    log.info("%d episodes x %d agents on %d workers", len(plan.specs), len(plan.agents), plan.workers)
+    evaluation = run_evaluation(plan)
+    write_evaluation(evaluation, args.out, command)
+    print((args.out / "results.md").read_text())
+    log.info("wrote %s in %.0f s", args.out, evaluation.elapsed_s)
+    return evaluation.results

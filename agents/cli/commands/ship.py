@@ -1,0 +1,61 @@
+"""Ship a trained run as the package's model: ``atmotether ship runs/ppo_s0 [runs/ppo_s1 ...] [--as NAME]``.
+
+Copies the run's final ``model.zip``, its ``normalization.npz``, ``config.yaml``, ``run.json`` and
+``learning_curve.csv`` into ``agents/models/NAME/``, where ``atmotether evaluate --agents NAME`` finds them.
+``NAME`` is one of the learned agents (``ppo``, ``sac``, ``tqc``, ``ppo_residual``, ``sac_residual``), by
+default the runs' config stem (``configs/ppo_residual.yaml`` ships as ``ppo_residual``); it must fit the runs
+(a ``*_residual`` name holds a residual policy of its algorithm, any other a plain policy of it). The final
+model is shipped, not the best evaluation checkpoint.
+
+Given several runs of one config (seeds; runs of several configs are refused, naming each), it ships the one
+whose last ``--last`` evaluations during training score highest on average: those episodes come from the
+training distribution on seeds of their own, never from the evaluation suites, so choosing by them does not
+tune on the numbers that get reported.
+
+Before anything in ``agents/models`` is replaced, the chosen run is copied to a staging folder beside it,
+loaded from there as the agent it will be and run on AtmoTether-v0 for ``--check-steps`` steps; only if that
+works does the staging folder take the old one's place. A run folder that is incomplete or whose model does
+not load or act is an error (one line, exit status 2), and ``agents/models`` is left as it was
+(:mod:`agents.workbench.shipping`).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from agents.cli.common import check_at_least
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags of ``ship``."""
+    parser.add_argument("runs", type=Path, nargs="+", help="run folders of `atmotether train`, one config")
+    parser.add_argument("--last", type=int, default=10, help="evaluations averaged to choose among several runs")
+    parser.add_argument("--check-steps", type=int, default=20, help="steps the chosen model runs before shipping")
+    parser.add_argument(
+        "--as",
+        dest="name",
+        metavar="NAME",
+        help="the agent to ship as: ppo, sac, tqc, ppo_residual or sac_residual (default: the runs' config stem)",
+    )
+
+
+def run(args: argparse.Namespace, command: str = "") -> Path:
+    """Choose among the runs, check the chosen one and ship it; the folder shipped to."""
+    from agents.errors import UserError
+    from agents.workbench.shipping import SHIPPABLE, choose_run, ship, ship_name, shipped_folder
+
+    check_at_least("--last", args.last, 1)
+    check_at_least("--check-steps", args.check_steps, 1)
+    if args.name is not None and args.name not in SHIPPABLE:
+        raise UserError(
+            f"--as {args.name!r} is not an agent a model can be shipped as: choose one of {', '.join(SHIPPABLE)}"
+        )
+    chosen, _, scores = choose_run(args.runs, args.last)
+    name = ship_name([chosen], args.name)
+    for folder, score in scores.items():
+        print(f"{folder}: mean of the last {args.last} evaluations {score:.1f}")
+    target = shipped_folder(name)
+    ship(chosen, target, args.check_steps)
+    print(f"shipped {chosen} to {target}")
+    return target

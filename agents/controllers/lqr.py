@@ -1,0 +1,120 @@
+"""The reference policy: an LQR built from the environment's own equilibrium and linearisation.
+
+How it is designed for the environment's control period (0.5 s by default): the paper's continuous LQR
+(Sec. VII) damps the plate with a closed-loop pole near -390 rad/s and is unstable once sampled, so this
+agent uses the two-time-scale design of :func:`tether_env.analysis.lqr.design_two_time_scale`: the paper's
+normalisation and R = 10 for a slow LQR on the model with the plate quasi-static, plus a discrete pole
+placement for the plate itself on its ZOH model, composed into one law. Two limits keep the sampled loop
+inside the envelope where the linear design holds: the slow part of the command is bounded
+(``slow_limit``), so saturation never takes away the plate loop's authority, and the command moves at most
+``slew_per_s`` per second from the previous lambda (read from the observation, so the policy stays
+stateless): a step in lambda moves the tether's attachment point at once and can slacken the tether for an
+instant.
+
+Through whole orbits two more things matter (measured in ``docs/orbit.md``):
+
+* **The bulge as a known periodic disturbance.** Its phase is observed and its amplitude is the one the
+  environment is configured with, so the agent feeds forward the periodic steady state of
+  :func:`tether_env.analysis.disturbance.bulge_regulator` (the lambda cycle and the tether swing along which
+  the linear model holds the altitude exactly) and regulates the deviation from it, instead of chasing the
+  bulge with feedback alone.
+* **The tether angle's weight.** The paper's ``Q`` weights theta_t 1e9 times less than the altitude, which
+  leaves the tether-swing mode to drift for thousands of seconds after a large recovery; over an orbit it
+  drifts into the region where the tether slackens. ``DEFAULT_Q_SLOW`` raises that one weight from 0.1 to
+  300: in the design sweep (40 whole-orbit episodes, bulge-tracking thrust, 300 km) failures fell from 4 to 1
+  and the residual altitude oscillation stayed below 0.9 km; 1000 and more lost no episode but let the
+  residual exceed 1 km. On the orbit suite the agent succeeds in 100 of 100 episodes (87 with the thrust
+  held).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.controllers.base import task_of
+from tether_env.analysis.disturbance import BulgeRegulator, bulge_regulator
+from tether_env.analysis.linearize import linearize
+from tether_env.analysis.lqr import PAPER_Q, PAPER_R, SLOW_STATES, SampledDesign, design_two_time_scale
+from tether_env.envs.observation import COS_PSI, N_OBS, SIN_PSI, slew_limited, state_deviation
+from tether_env.physics.params import check_range
+
+#: Slow-LQR weights on (R_p, theta_t, Rdot_p, phidot, thetadot_t): the paper's Eq. 16 on those states, but
+#: theta_t's 0.1 raised to 300 (see the module docstring).
+DEFAULT_Q_SLOW = (PAPER_Q[SLOW_STATES[0]], 300.0, *(PAPER_Q[i] for i in SLOW_STATES[2:]))
+
+
+class LQRAgent:
+    """LQR reference agent with the Stable-Baselines3 predictor interface.
+
+    Parameters
+    ----------
+    env: an ``AtmoTether-v0`` environment, wrapped or not: single, Gymnasium vector or SB3 VecEnv (or its
+        :class:`~tether_env.envs.atmotether.AtmoTetherTask`); its equilibrium, linearisation and control
+        period define the design.
+    Q_slow, R_slow: slow-LQR weights on (R_p, theta_t, Rdot_p, phidot, thetadot_t), normalised units
+        (default: ``DEFAULT_Q_SLOW`` and the paper's R).
+    plate_frequency, plate_damping: the closed-loop plate poles, rad/s and -.
+    slow_limit: bound on the slow part of the command, units of lambda.
+    slew_per_s: largest change of lambda per second.
+    bulge_feedforward: feed the bulge's periodic steady state forward (the amplitude the environment is
+        configured with; its phase is observed) and regulate the deviation from it.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        Q_slow: Sequence[float] = DEFAULT_Q_SLOW,
+        R_slow: float = PAPER_R,
+        plate_frequency: float = 2.0,
+        plate_damping: float = 0.5,
+        slow_limit: float = 0.5,
+        slew_per_s: float = 0.1,
+        bulge_feedforward: bool = True,
+    ) -> None:
+        task = task_of(env, "LQRAgent")
+        check_range("slew_per_s", slew_per_s, 0.0, low_open=True)
+        self.equilibrium = task.equilibrium
+        self.control_period_s = task.control_period_s
+        self.design: SampledDesign = design_two_time_scale(
+            linearize(task.equilibrium),
+            task.control_period_s,
+            Q_slow=Q_slow,
+            R_slow=R_slow,
+            plate_frequency=plate_frequency,
+            plate_damping=plate_damping,
+            slow_limit=slow_limit,
+        )
+        self.max_step = slew_per_s * task.control_period_s
+        self.bulge_amplitude = float(task.config.resolved("bulge_amplitude")) if bulge_feedforward else 0.0
+        self.regulator: BulgeRegulator = bulge_regulator(self.design.linear_model)
+        self.observation_space = task.observation_space
+        self.action_space = task.action_space
+
+    def act(self, observation: NDArray) -> NDArray[np.float32]:
+        """Actions (..., 1) for observations (..., 10)."""
+        obs = np.asarray(observation, dtype=np.float64)
+        if obs.shape[-1] != N_OBS:
+            raise ValueError(f"observation must have {N_OBS} entries in its last axis, got shape {obs.shape}")
+        return slew_limited(self.command(obs), obs, self.max_step)
+
+    def command(self, observation: NDArray) -> NDArray[np.float32]:
+        """The control law's lambda before the slew limit, saturated to [-1, 1], (..., 1)."""
+        obs = np.asarray(observation, dtype=np.float64)
+        dx_ss, dlam_ss = self.regulator.steady_state(self.bulge_amplitude, obs[..., SIN_PSI], obs[..., COS_PSI])
+        lam = self.equilibrium.lam + dlam_ss + self.design.delta_lambda(state_deviation(obs) - dx_ss)
+        return np.clip(lam, -1.0, 1.0)[..., None].astype(np.float32)
+
+    def predict(
+        self,
+        observation: NDArray,
+        state: tuple[NDArray, ...] | None = None,
+        episode_start: NDArray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], tuple[NDArray, ...] | None]:
+        """Stable-Baselines3's ``predict``: the action for one observation (10,) or a batch (n, 10). The
+        policy is deterministic and stateless, so ``state`` is returned unchanged."""
+        return self.act(observation), state

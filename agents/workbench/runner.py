@@ -1,0 +1,202 @@
+"""The paired evaluation runner: every agent on the same episodes of the suites, spread over processes.
+
+::
+
+    from agents.workbench.runner import plan_evaluation, run_evaluation
+
+    plan = plan_evaluation(["lqr", "ppo"], ["nominal"], seed=0, workers=2)  # checks everything first
+    evaluation = run_evaluation(plan)
+    evaluation.results["nominal"]["ppo"]["paired_return_difference_vs_lqr"]
+
+The episodes (:func:`agents.workbench.evaluation.suite_episodes`) are grouped by their environment keywords and cut
+into chunks of at most :data:`agents.workbench.evaluation.BATCH_SIZE` consecutive episodes, whatever the number of
+workers; each chunk is one task, run by one process as one batch (:func:`agents.workbench.evaluation.run_episodes`).
+The chunks and their batches are the same for any number of workers, so the results do not depend on it.
+The files written from an :class:`Evaluation` are :mod:`agents.workbench.report`'s.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+from agents.controllers.base import Agent
+from agents.controllers.registry import BASELINE, REFERENCE, AgentKind, agent_label, make_agent, parse_agent
+from agents.workbench.evaluation import BATCH_SIZE, aggregate, normalized_score, paired_difference, run_episodes
+from agents.workbench.suites import EpisodeSpec, suite_episodes
+from tether_env import ENV_ID
+
+Task = tuple[str, list[EpisodeSpec]]  # an agent's name and episodes sharing their environment keywords
+
+
+@dataclass(frozen=True)
+class EvaluationPlan:
+    """A checked evaluation: the agents (as given and as labelled), the suites and their episodes."""
+
+    agents: tuple[str, ...]
+    labels: tuple[str, ...]
+    suites: tuple[str, ...]
+    seed: int
+    n_episodes: int | None
+    workers: int
+    specs: tuple[EpisodeSpec, ...]
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """What a plan gave: every episode's metrics (in suite, agent, episode order) and the aggregates.
+
+    :param results: ``{suite: {label: metrics}}`` (:func:`agents.workbench.evaluation.aggregate`, plus
+        ``paired_return_difference_vs_lqr`` for every agent but the LQR when it was evaluated).
+    :param elapsed_s: wall-clock seconds of the episodes.
+    """
+
+    plan: EvaluationPlan
+    episodes: list[dict[str, Any]]
+    results: dict[str, dict[str, dict[str, Any]]]
+    elapsed_s: float
+
+
+def plan_evaluation(
+    agents: Sequence[str],
+    suites: Sequence[str],
+    seed: int = 0,
+    n_episodes: int | None = None,
+    tether_length_km: float | None = None,
+    workers: int = 1,
+    thrust_law: str | None = None,
+    anchors: bool = True,
+) -> EvaluationPlan:
+    """Check an evaluation before anything runs and list its episodes.
+
+    Every agent is built once on an environment made with ``tether_length_km`` and ``thrust_law``, so that a
+    bad environment keyword, agent name or model folder fails here, before a worker starts.
+
+    :param agents: names of :data:`agents.controllers.registry.AGENT_SPECS` or ``LABEL=MODEL_DIR``, each with its own
+    label.
+    :param suites: names of :data:`agents.workbench.suites.SUITE_SPECS`.
+    :param seed: the master seed of the suites' episodes (an integer >= 0).
+    :param n_episodes: episodes per random suite (default: the suite's own).
+    :param tether_length_km: tether length of the random suites (default: the environment's).
+    :param thrust_law: the orbiter's thrust law in the random suites (default: the environment's).
+    :param workers: processes to spread the episodes over (>= 1).
+    :param anchors: add the reference (the LQR) and the baseline (trim) if they are not named, so that every
+        agent is paired with the LQR and has a normalised score.
+    :raises ValueError: naming what is wrong (:class:`agents.cli.MissingFileError` for a missing model).
+    """
+    if not agents:
+        raise ValueError("agents = []: name at least one agent")
+    if anchors:  # the pairing's reference and the score's zero run on the same episodes as everyone
+        agents = [*agents, *(name for name in (REFERENCE, BASELINE) if name not in agents)]
+    labels = tuple(agent_label(name) for name in agents)
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"agents = {list(agents)}: every agent needs its own label")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"seed = {seed!r} must be an integer >= 0")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers = {workers!r} must be an integer >= 1")
+    specs = tuple(
+        spec for suite in suites for spec in suite_episodes(suite, int(seed), n_episodes, tether_length_km, thrust_law)
+    )
+    keywords = {"tether_length_km": tether_length_km, "thrust_law": thrust_law}
+    env = gym.make(ENV_ID, **{k: v for k, v in keywords.items() if v is not None})
+    try:
+        for name in agents:
+            make_agent(name, env)
+    finally:
+        env.close()
+    return EvaluationPlan(tuple(agents), labels, tuple(suites), int(seed), n_episodes, workers, specs)
+
+
+def _tasks(plan: EvaluationPlan) -> list[Task]:
+    """Each agent's episodes, grouped by suite and environment keywords, in chunks of at most
+    :data:`~agents.workbench.evaluation.BATCH_SIZE` consecutive episodes (independent of ``plan.workers``)."""
+    return [(agent, chunk) for agent in plan.agents for chunk in chunks(plan.specs)]
+
+
+def chunks(specs: Sequence[EpisodeSpec]) -> list[list[EpisodeSpec]]:
+    """The episodes grouped by suite and environment keywords, in chunks of at most
+    :data:`~agents.workbench.evaluation.BATCH_SIZE` consecutive episodes: each chunk is one batch."""
+    groups: dict[tuple[str, str], list[EpisodeSpec]] = {}
+    for spec in specs:
+        groups.setdefault((spec.suite, json.dumps(dict(spec.env_kwargs), sort_keys=True)), []).append(spec)
+    return [
+        group[first : first + BATCH_SIZE] for group in groups.values() for first in range(0, len(group), BATCH_SIZE)
+    ]
+
+
+def run_task(task: Task) -> list[dict[str, Any]]:
+    """Run one agent on episodes that share their environment keywords, as one batch
+    (:func:`agents.workbench.evaluation.run_episodes`)."""
+    agent_name, specs = task
+    if parse_agent(agent_name).kind not in (AgentKind.REFERENCE, AgentKind.BASELINE):
+        import torch
+
+        torch.set_num_threads(1)  # one per worker process: several would oversubscribe the cores
+    env = gym.make(ENV_ID, **specs[0].env_kwargs)
+    try:
+        agent = make_agent(agent_name, env)
+    finally:
+        env.close()
+    return run_labelled(agent, agent_label(agent_name), specs)
+
+
+def run_labelled(agent: Agent, label: str, specs: Sequence[EpisodeSpec]) -> list[dict[str, Any]]:
+    """:func:`~agents.workbench.evaluation.run_episodes` of ``agent`` on episodes that share their environment
+    keywords, each result labelled ``label``."""
+    out = run_episodes(dict(specs[0].env_kwargs), agent, specs)
+    for result in out:
+        result["agent"] = label
+    return out
+
+
+def summarize(
+    episodes: Sequence[dict[str, Any]], suites: Sequence[str], labels: Sequence[str]
+) -> dict[str, dict[str, dict[str, Any]]]:
+    """``{suite: {label: metrics}}`` of the episodes: each agent paired against the reference (the LQR) when it
+    is there, and scored between the baseline and the reference when both are (:func:`normalized_score`)."""
+    results: dict[str, dict[str, dict[str, Any]]] = {}
+    for suite in suites:
+        results[suite] = {}
+        reference = [e for e in episodes if e["suite"] == suite and e["agent"] == REFERENCE]
+        for label in labels:
+            mine = [e for e in episodes if e["suite"] == suite and e["agent"] == label]
+            results[suite][label] = aggregate(mine)
+            if label != REFERENCE and REFERENCE in labels:
+                results[suite][label]["paired_return_difference_vs_lqr"] = paired_difference(mine, reference)
+        if REFERENCE in labels and BASELINE in labels:
+            zero, hundred = results[suite][BASELINE]["mean_return"], results[suite][REFERENCE]["mean_return"]
+            for metrics in results[suite].values():
+                metrics["normalized_score"] = normalized_score(metrics["mean_return"], zero, hundred)
+    return results
+
+
+def run_evaluation(plan: EvaluationPlan, progress: bool = True) -> Evaluation:
+    """Run every agent of ``plan`` on every episode, on ``plan.workers`` processes (one: in this one).
+
+    :param progress: show a progress bar of the episodes.
+    """
+    tasks = _tasks(plan)
+    start = time.time()
+    episodes: list[dict[str, Any]] = []
+    with tqdm(total=len(plan.specs) * len(plan.agents), desc="episodes", unit="ep", disable=not progress) as bar:
+        if plan.workers == 1:
+            for task in tasks:
+                episodes += run_task(task)
+                bar.update(len(task[1]))
+        else:
+            with multiprocessing.get_context().Pool(plan.workers) as pool:
+                for group in pool.imap_unordered(run_task, tasks):
+                    episodes += group
+                    bar.update(len(group))
+    episodes.sort(key=lambda e: (plan.suites.index(e["suite"]), plan.labels.index(e["agent"]), e["episode"]))
+    elapsed = time.time() - start
+    return Evaluation(plan, episodes, summarize(episodes, plan.suites, plan.labels), elapsed)
