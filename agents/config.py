@@ -443,6 +443,33 @@ class TrainConfig:
         freq = self._default("train_freq")
         return int(freq[0] if isinstance(freq, (list, tuple)) else freq) * self.n_envs
 
+    @property
+    def rollout_text(self) -> str:
+        """:attr:`rollout_steps` as a person reads it: ``"n_steps 256 x n_envs 32 = 8192 steps"``."""
+        if self.algorithm in _ON_POLICY:
+            per_env = f"n_steps {self._default('n_steps')}"
+        else:
+            freq = self._default("train_freq")
+            per_env = f"train_freq {freq[0] if isinstance(freq, (list, tuple)) else freq}"
+        return f"{per_env} x n_envs {self.n_envs} = {self.rollout_steps} steps"
+
+    def check_budget(self, given: str | None = None) -> None:
+        """A :class:`ConfigError` if the budget is less than one rollout: training stops only at whole rollouts,
+        so it would train a whole one, more than asked.
+
+        Parameters
+        ----------
+        given
+            What set the budget, for the message: ``"--timesteps 100"``; by default ``"n_timesteps = N"``.
+        """
+        if self.n_timesteps < self.rollout_steps:
+            given = given or f"n_timesteps = {self.n_timesteps}"
+            raise ConfigError(
+                f"{given} is less than one rollout ({self.rollout_text}): training stops only at whole rollouts, "
+                f"so it would train {self.rollout_steps} steps; give at least {self.rollout_steps}, or lower n_steps "
+                "or n_envs"
+            )
+
     def timesteps_to_train(self, done: int) -> int:
         """The steps to learn after ``done`` so that training ends at the whole rollout nearest
         ``n_timesteps`` (within half a rollout); a new run (``done = 0``) learns at least one rollout."""
@@ -576,17 +603,25 @@ def _check_n_timesteps(value: Any) -> int:
 
 
 def _check_cross(params: dict[str, Any], n_envs: int, algorithm: str) -> None:
-    """What SB3 would otherwise assert with a traceback (PPO) or turn into NaNs (RecurrentPPO)."""
-    if algorithm not in _ON_POLICY or not params.get("normalize_advantage", True):
+    """What SB3 would otherwise assert with a traceback (PPO), turn into NaNs (RecurrentPPO) or do silently (a
+    mini-batch larger than the rollout is the whole rollout)."""
+    if algorithm not in _ON_POLICY:
         return
     init = algorithm_class(algorithm).__init__
-    if params.get("batch_size", _parameter_default(init, "batch_size")) < 2:
-        raise ConfigError(
-            f"batch_size = {params['batch_size']!r} must be >= 2 for {algorithm}'s advantage normalisation"
-        )
+    batch_size = params.get("batch_size", _parameter_default(init, "batch_size"))
     n_steps = params.get("n_steps", _parameter_default(init, "n_steps"))
-    if n_steps * n_envs < 2:
-        raise ConfigError(f"n_steps * n_envs = {n_steps * n_envs} must be >= 2 for {algorithm}")
+    rollout = n_steps * n_envs
+    normalized = params.get("normalize_advantage", True)
+    if normalized and rollout < 2:
+        raise ConfigError(f"n_steps * n_envs = {rollout} must be >= 2 for {algorithm}")
+    if batch_size > rollout:
+        raise ConfigError(
+            f"batch_size = {batch_size!r} must be at most the rollout, n_steps * n_envs = {n_steps} * {n_envs} = "
+            f"{rollout} ({algorithm} would train on mini-batches of {rollout}): the allowed range is "
+            f"[{2 if normalized else 1}, {rollout}]"
+        )
+    if normalized and batch_size < 2:
+        raise ConfigError(f"batch_size = {batch_size!r} must be >= 2 for {algorithm}'s advantage normalisation")
 
 
 def parse_config(raw: Any, algorithm: str) -> TrainConfig:
@@ -680,18 +715,39 @@ def read_yaml(path: str | Path) -> Any:
     """Read a YAML file with ``yaml.safe_load`` semantics, refusing repeated keys.
 
     :raises MissingFileError: if there is no such file.
-    :raises ConfigError: if it is not valid YAML or repeats a key (the message names the file).
+    :raises ConfigError: if it is a folder, cannot be read, is not UTF-8 text (a binary file), is not valid YAML
+        or repeats a key (the message names the file).
     """
     path = Path(path)
-    if not path.is_file():
-        raise MissingFileError(f"config file {path} does not exist")
+    loader = _UniqueKeyLoader(_read_text(path))  # a SafeLoader: safe_load semantics
+    loader.name = str(path)  # for the line marks of its errors
     try:
-        with path.open() as fh:
-            return yaml.load(fh, Loader=_UniqueKeyLoader)  # a SafeLoader: safe_load semantics
+        return loader.get_single_data()
     except ConfigError as err:
         raise ConfigError(f"{path}: {err}") from None
     except yaml.YAMLError as err:
         raise ConfigError(f"{path} is not valid YAML: {' '.join(str(err).split())}") from None
+    finally:
+        loader.dispose()
+
+
+def _read_text(path: Path) -> str:
+    """The UTF-8 text of the config file ``path``; anything else is a :class:`ConfigError` naming it."""
+    if path.is_dir():
+        raise ConfigError(f"config file {path} is a folder, not a file")
+    if not path.is_file():
+        raise MissingFileError(f"config file {path} does not exist")
+    try:
+        data = path.read_bytes()
+    except OSError as err:
+        raise ConfigError(f"config file {path} cannot be read: {err.strerror or err}") from None
+    try:
+        return data.decode("utf-8-sig")  # a byte-order mark, as some editors write, is not part of the YAML
+    except UnicodeDecodeError as err:
+        raise ConfigError(
+            f"config file {path} is not UTF-8 text (byte 0x{data[err.start]:02x} at offset {err.start}): a config "
+            "is a YAML text file"
+        ) from None
 
 
 def config_algorithm(path: str | Path, algorithm: str | None = None) -> str:
@@ -719,7 +775,6 @@ def load_config(path: str | Path, algorithm: str | None = None) -> TrainConfig:
     :raises ConfigError: for anything else wrong with it, or if the algorithm cannot be told.
     """
     path = Path(path)
-    if not path.is_file():
-        raise MissingFileError(f"config file {path} does not exist")
+    _read_text(path)  # a missing, unreadable or binary file is said as such, before its name is read
     algorithm = config_algorithm(path, algorithm)
     return parse_config(read_yaml(path), algorithm)

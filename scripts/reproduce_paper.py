@@ -3,8 +3,8 @@
     python -m scripts.reproduce_paper --out reproduction [--orbits 3] [--orbit-phases 8]
 
 The flags are :mod:`agents.cli.commands.reproduce`'s (``--help`` lists them); the computation, ``report.json``
-and its keys are :mod:`tether_env.analysis.report`'s, the figures :mod:`tether_env.analysis.report_figures`'s
-and ``report.md`` :mod:`tether_env.analysis.report_text`'s.
+and its keys are :mod:`tether_env.reproduction.report`'s, the figures :mod:`tether_env.reproduction.figures`'s
+and ``report.md`` :mod:`tether_env.reproduction.text`'s.
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ import pytest
 from agents import make_agent
 from agents.controllers.lqr import LQRAgent
 from agents.errors import UserError
-from agents.workbench.evaluation import aggregate
+from agents.workbench.evaluation import EpisodeResult, aggregate
 from agents.workbench.report import METRICS
 from agents.workbench.suites import suite_episodes
 from scripts import evaluate
@@ -75,17 +75,28 @@ def test_suites_are_deterministic_and_paired():
 
 def test_aggregate_metrics():
     episodes = [
-        {
-            "return": r,
-            "success": s,
-            "rms_altitude_error_km": 1.0,
-            "max_altitude_error_km": m,
-            "settling_time_s": t,
-            "lambda_squared_integral": 2.0,
-            "saturation_fraction": 0.1,
-            "termination": term,
-        }
-        for r, s, m, t, term in ((10.0, True, 3.0, 100.0, ""), (20.0, False, 5.0, float("nan"), "slack_tether"))
+        EpisodeResult(
+            suite="nominal",
+            episode=i,
+            seed=i,
+            episode_return=r,
+            steps=10,
+            terminated=bool(term),
+            termination=term,
+            success=s,
+            rms_altitude_error_km=1.0,
+            max_altitude_error_km=m,
+            settling_time_s=t,
+            lambda_squared_integral=2.0,
+            saturation_fraction=0.1,
+            initial_altitude_error_km=1.0,
+            residual_altitude_oscillation_km=float("nan"),
+            scenario="",
+            bulge_apex_longitude_rad=float("nan"),
+        )
+        for i, (r, s, m, t, term) in enumerate(
+            ((10.0, True, 3.0, 100.0, ""), (20.0, False, 5.0, float("nan"), "slack_tether"))
+        )
     ]
     agg = aggregate(episodes)
     assert agg["mean_return"] == 15.0 and agg["success_rate"] == 0.5 and agg["max_altitude_error_km"] == 5.0

@@ -51,8 +51,13 @@ def _specs():
     return specs
 
 
+def _fields(result):
+    return {**result.row(), "series": result.series}
+
+
 def _same(a, b):
     """Whether two results are equal, NaN equal to NaN."""
+    a, b = _fields(a), _fields(b)
     assert a.keys() == b.keys()
     for key in a:
         x, y = a[key], b[key]
@@ -63,12 +68,13 @@ def _same(a, b):
 
 
 def _close(a, b, rtol):
+    a, b = _fields(a), _fields(b)
     assert a.keys() == b.keys()
     for key in a:
         x, y = a[key], b[key]
         if isinstance(x, float) and not isinstance(x, bool):
             assert x == pytest.approx(y, rel=rtol, abs=1e-9, nan_ok=True), key
-        elif key == "series":
+        elif key == "series" and x is not None:
             for name in x:
                 scale = np.max(np.abs(y[name]))  # relative to the series' range: some values cross zero
                 np.testing.assert_allclose(x[name], y[name], rtol=rtol, atol=rtol * scale, err_msg=name)
@@ -88,11 +94,11 @@ def test_lqr_batched_equals_run_episode_exactly():
     for agent in (make_agent("lqr", env), Saturating()):
         single = [run_episode(env, agent, spec) for spec in specs]
         batched = run_episodes(SHORT, agent, specs)
-        assert [r["episode"] for r in batched] == [s.index for s in specs]
+        assert [r.episode for r in batched] == [s.index for s in specs]
         for a, b in zip(single, batched, strict=True):
             _same(a, b)
-        ends += [(r["steps"], r["termination"]) for r in batched]
-        assert len(batched[-1]["series"]["lambda"]) == batched[-1]["steps"] + 1  # recorded like run_episode
+        ends += [(r.steps, r.termination) for r in batched]
+        assert len(batched[-1].series["lambda"]) == batched[-1].steps + 1  # recorded like run_episode
     assert (300, "") in ends and any(0 < steps < 300 and why for steps, why in ends)  # truncated, terminated
 
 
@@ -108,7 +114,7 @@ def test_learned_batched_equals_run_episode(runs, name):
     batched = run_episodes(SHORT, agent, specs)
     for a, b in zip(single, batched, strict=True):
         _close(a, b, rtol=1e-4)
-    assert {r["steps"] for r in single} >= {300}  # some truncate at the limit
+    assert {r.steps for r in single} >= {300}  # some truncate at the limit
 
 
 @pytest.mark.parametrize("name", ["lqr", "ppo", "ppo_residual"])

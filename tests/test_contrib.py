@@ -30,8 +30,8 @@ def test_contrib_algorithms_train_and_evaluate(tmp_path, name):
     agent = make_agent(f"mine={run}", env)
     assert agent.algorithm == name
     result = run_episode(env, agent, EpisodeSpec("nominal", 0, SHORT, seed=3))
-    assert result["steps"] == 40 or result["terminated"]
-    assert np.isfinite(result["return"])
+    assert result.steps == 40 or result.terminated
+    assert np.isfinite(result.episode_return)
     if name == "ppo_lstm":  # the LSTM's state comes back from predict, for the harness to carry
         obs, _ = env.reset(seed=0)
         _, state = agent.predict(obs, state=None, episode_start=np.array([True]))

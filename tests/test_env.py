@@ -145,7 +145,7 @@ def test_rate_limit():
 @pytest.mark.parametrize(
     ("kwargs", "pattern", "error"),
     [
-        ({"tether_lenght_km": 300.0}, "unknown keyword.*tether_lenght_km", TypeError),
+        ({"tether_lenght_km": 300.0}, "unexpected keyword argument 'tether_lenght_km'", TypeError),
         ({"tether_length_km": -5.0}, r"tether_length_km = -5.0 is outside the allowed range \[250, 340\]", ValueError),
         ({"control_period_s": 0.0}, "control_period_s = 0.0", ValueError),
         ({"substeps": 2.5}, "substeps = 2.5", ValueError),
@@ -448,7 +448,7 @@ def test_info_table_lists_exactly_the_info_keys(env):
     section = atmotether.__doc__.split("## Info")[1].split("##")[0]
     documented = {line.split("|")[1].strip() for line in section.splitlines() if line.startswith("| ")} - {"key", ""}
     _, info = env.reset(seed=0)
-    assert documented == {*info, "termination"}
+    assert documented == set(info)
 
 
 # ---------------------------------------------------------------------- memory over long episodes
@@ -504,15 +504,16 @@ def _plants(env, seeds):
 
 def test_domain_randomization_draws_each_episode_within_its_ranges():
     from tether_env.physics import core
-    from tether_env.physics.model import pack_params
+    from tether_env.physics.model import pack_params, thrust_law_of
     from tether_env.physics.params import TetherModel
+    from tether_env.physics.thrust import ThrustLaw
 
     env = gym.make("AtmoTether-v0", **RANDOMIZED)
     nominal = TetherModel().system
     plants = _plants(env, range(40))
     amplitudes = np.array([a for _, a, _ in plants])
     assert np.all((amplitudes >= 0.0) & (amplitudes <= 0.4)) and np.ptp(amplitudes) > 0.2
-    tracks = np.array([p[core.P_THRUST_TRACKS_BULGE] for p, _, _ in plants])
+    tracks = np.array([thrust_law_of(p) == ThrustLaw.BULGE_TRACKING for p, _, _ in plants])
     assert 5 < tracks.sum() < 35  # both thrust laws occur
     # Each episode's plant is the nominal one with its density, r_cp and I_p scaled within the ranges.
     p0 = pack_params(TetherModel())

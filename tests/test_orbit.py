@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 
 from agents.controllers.lqr import LQRAgent
-from agents.workbench.evaluation import PHASE_BINS, aggregate, phase_bins, run_episode
+from agents.workbench.evaluation import PHASE_BINS, EpisodeResult, aggregate, phase_bins, run_episode
 from agents.workbench.suites import EpisodeSpec, suite_episodes
 from tether_env.analysis.disturbance import bulge_input, bulge_regulator
 from tether_env.analysis.equilibrium import equilibrium_at
 from tether_env.analysis.linearize import linear_rhs, linearize
-from tether_env.envs.atmotether import RECOVERY_S, orbit_period_s
+from tether_env.analysis.timing import orbital_period_s
+from tether_env.envs.atmotether import RECOVERY_S
 from tether_env.physics import core
 from tether_env.physics.model import invariants, pack_params, simulate_rk4
 from tether_env.physics.params import ModelOptions, TetherModel
@@ -77,8 +78,8 @@ def test_env_thrust_defaults_and_whole_orbit_episode():
     env = gym.make("AtmoTether-v0")
     task = env.unwrapped.task
     assert task.model.options.thrust_law == "bulge_tracking"
-    assert task.episode_duration_s == pytest.approx(RECOVERY_S + orbit_period_s(task.equilibrium))
-    assert 6500.0 < orbit_period_s(task.equilibrium) < 6700.0
+    assert task.episode_duration_s == pytest.approx(RECOVERY_S + orbital_period_s(task.equilibrium))
+    assert 6500.0 < orbital_period_s(task.equilibrium) < 6700.0
     paper = gym.make("AtmoTether-v0", scenario="paper-fig11").unwrapped.task
     assert paper.model.options.thrust_law == "held"  # the paper's controlled case
     chosen = gym.make("AtmoTether-v0", scenario="paper-fig11", thrust_law="bulge_tracking").unwrapped.task
@@ -111,9 +112,9 @@ def test_bulge_regulator_holds_the_altitude_of_the_linear_model():
 def _last_orbit_residual_km(env, agent, seed: int, apex: float) -> float:
     options = {"bulge_apex_longitude_rad": apex, "altitude_offset_km": 0.0}
     result = run_episode(env, agent, EpisodeSpec("orbit", 0, {}, seed, options, record=True))
-    assert not result["terminated"] and result["steps"] == env.unwrapped.max_steps
+    assert not result.terminated and result.steps == env.unwrapped.max_steps
     per_orbit = round(env.unwrapped.task.orbit_period_s / env.unwrapped.control_period_s)
-    return 0.5 * float(np.ptp(result["series"]["altitude_error_km"][-per_orbit:]))
+    return 0.5 * float(np.ptp(result.series["altitude_error_km"][-per_orbit:]))
 
 
 def test_bulge_feedforward_rejects_the_bulge():
@@ -121,7 +122,8 @@ def test_bulge_feedforward_rejects_the_bulge():
     # the equilibrium, off the periodic steady state; the slowest closed-loop mode (a time constant of
     # about 3500 s) takes an orbit to bring it there, so the residual is measured over the third orbit.
     # (On the linear model the feedforward leaves 1 m of the 160 m that feedback alone leaves.)
-    env = gym.make("AtmoTether-v0", bulge_amplitude=0.1, episode_duration_s=3 * 6610.0)
+    # Three orbits: longer than the registered max_episode_steps, so no TimeLimit (the env ends it itself).
+    env = gym.make("AtmoTether-v0", bulge_amplitude=0.1, episode_duration_s=3 * 6610.0, max_episode_steps=-1)
     with_ff = _last_orbit_residual_km(env, LQRAgent(env), seed=3, apex=1.0)
     without = _last_orbit_residual_km(env, LQRAgent(env, bulge_feedforward=False), seed=3, apex=1.0)
     assert with_ff < 0.25 * without
@@ -129,11 +131,11 @@ def test_bulge_feedforward_rejects_the_bulge():
 
 def test_lqr_holds_paper_fig11_within_1_km_over_a_whole_orbit():
     env = gym.make("AtmoTether-v0", scenario="paper-fig11")
-    assert env.unwrapped.task.episode_duration_s >= RECOVERY_S + orbit_period_s(env.unwrapped.equilibrium)
+    assert env.unwrapped.task.episode_duration_s >= RECOVERY_S + orbital_period_s(env.unwrapped.equilibrium)
     result = run_episode(env, LQRAgent(env), suite_episodes("paper", 0)[1])
-    assert not result["terminated"] and result["success"]
-    assert result["residual_altitude_oscillation_km"] < 1.0
-    assert result["steps"] == env.unwrapped.max_steps
+    assert not result.terminated and result.success
+    assert result.residual_altitude_oscillation_km < 1.0
+    assert result.steps == env.unwrapped.max_steps
 
 
 def test_orbit_suite_is_stratified_paired_and_includes_paper_fig11():
@@ -151,13 +153,13 @@ def test_orbit_suite_is_stratified_paired_and_includes_paper_fig11():
 
 def test_orbit_aggregate_reports_phase_bins_worst_bin_and_fig11():
     def episode(i, phase, success, ret, scenario=""):
-        return {
-            "suite": "orbit", "episode": i, "scenario": scenario, "bulge_apex_longitude_rad": phase,
-            "success": success, "return": ret, "termination": "" if success else "slack_tether",
-            "settling_time_s": 100.0, "rms_altitude_error_km": 1.0, "max_altitude_error_km": 2.0,
-            "lambda_squared_integral": 1.0, "saturation_fraction": 0.0,
-            "residual_altitude_oscillation_km": 0.5 if success else math.nan,
-        }  # fmt: skip
+        return EpisodeResult(
+            suite="orbit", episode=i, seed=i, scenario=scenario, bulge_apex_longitude_rad=phase, steps=10,
+            success=success, episode_return=ret, terminated=not success,
+            termination="" if success else "slack_tether", settling_time_s=100.0, rms_altitude_error_km=1.0,
+            max_altitude_error_km=2.0, initial_altitude_error_km=1.0, lambda_squared_integral=1.0,
+            saturation_fraction=0.0, residual_altitude_oscillation_km=0.5 if success else math.nan,
+        )  # fmt: skip
 
     width = 2.0 * np.pi / PHASE_BINS
     episodes = [episode(k, (k + 0.5) * width, k != 3, 10.0 - (k == 3)) for k in range(PHASE_BINS)]

@@ -5,11 +5,9 @@ import time
 import numpy as np
 import pytest
 
-from tether_env.analysis import orbit
 from tether_env.analysis.equilibrium import EquilibriumError
 from tether_env.analysis.lqr import (
     MAX_ALTITUDE_ERROR_M,
-    TERMINATION_REASONS,
     ClosedLoopRun,
     altitude_metrics,
     simulate_nonlinear,
@@ -19,6 +17,8 @@ from tether_env.envs.atmotether import AtmoTetherConfig
 from tether_env.physics import core
 from tether_env.physics.model import pack_params, state_derivative, tension
 from tether_env.physics.state import PHI, PHI_DOT, THETA_P, THETA_T, R
+from tether_env.physics.termination import TERMINATION_REASONS
+from tether_env.reproduction import orbit
 
 HALF_PI = 0.5 * np.pi
 

@@ -17,7 +17,7 @@ from tether_env.physics.params import MarsParams, ModelOptions, TetherModel, Tet
         (TetherSystemParams, "C_Dp", -4.0, "[0, inf)"),
         (MarsParams, "H", 0.0, "(0, inf)"),
         (MarsParams, "rho0", -5.5e-8, "[0, inf)"),
-        (ModelOptions, "bulge_amplitude", 1.5, "[0, 1)"),
+        (ModelOptions, "bulge_amplitude", 1.5, "[0, 0.9]"),
         (ModelOptions, "density_scale", 0.0, "(0, 100]"),
     ],
 )

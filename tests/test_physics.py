@@ -1,5 +1,6 @@
 """Invariants of the equations of motion: conservation laws, libration, Newton's third law, drag integrals."""
 
+import numba
 import numpy as np
 import pytest
 from scipy.integrate import quad
@@ -75,7 +76,7 @@ def test_libration_is_sqrt3_times_orbital_rate_on_a_short_tether():
 
 
 def test_libration_finite_length_effect_at_300km():
-    # MODELING.md: 1.029 for 300 km, a finite-length effect of the long tether.
+    # docs/model.md: 1.029 for 300 km, a finite-length effect of the long tether.
     assert _libration_ratio(300e3) == pytest.approx(1.03, abs=0.01)
 
 
@@ -113,7 +114,9 @@ def test_complex_and_real_evaluations_agree(nominal):
     x = nominal.x + np.array([100.0, 0.01, 0.02, 1.0, 1e-6, 1e-5, 0.01, 0.3])
     core.derivatives(x, nominal.u, p, out_r)
     core.derivatives(x.astype(complex), nominal.u.astype(complex), p, out_c)
-    assert np.array_equal(out_r, out_c.real)
+    # Compiled, the two agree to the bit; run as Python (NUMBA_DISABLE_JIT, the mutation job) numpy's complex
+    # arithmetic rounds differently in the last bits.
+    np.testing.assert_allclose(out_c.real, out_r, rtol=1e-13 if numba.config.DISABLE_JIT else 0.0, atol=0.0)
     assert np.all(out_c.imag == 0.0)
 
 

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
+from agents.controllers.model_folder import write_manifest
 from agents.errors import MissingFileError, UserError
 from agents.workbench import seeds
 from agents.workbench.shipping import choose_run, config_stem, ship_name
@@ -44,6 +45,7 @@ def _fake_run(root: Path, stem: str, seed: int, returns, wall_s=None, algorithm:
         writer = csv.writer(fh)
         writer.writerow(["timesteps", "wall_s", "mean_eval_return", "std_eval_return"])
         writer.writerows([int(t), float(w), float(r), 1.0] for t, w, r in zip(steps, wall, returns, strict=True))
+    write_manifest(run)  # a folder is read only with its manifest (agents/controllers/manifest.py)
     return run
 
 
@@ -107,6 +109,7 @@ def test_seed_runs_refuse_unfinished_duplicated_and_mixed_runs(tmp_path):
     info = json.loads((sac_named_ppo / "run.json").read_text())
     (sac_named_ppo / "config.yaml").write_text((_fake_run(tmp_path / "x", "sac", 0, [1.0]) / "config.yaml").read_text())
     (sac_named_ppo / "run.json").write_text(json.dumps({**info, "algorithm": "sac"}))
+    write_manifest(sac_named_ppo)
     with pytest.raises(UserError, match=r"the runs of config ppo mix algorithms \['ppo', 'sac'\]"):
         seeds.read_seed_runs([done, sac_named_ppo])
 

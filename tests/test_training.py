@@ -144,7 +144,7 @@ def test_every_shipped_config_loads(name):
         ("ppo", {"learning_rate": 0}, r"learning_rate = 0 must be a number in \(0, inf\)"),
         ("ppo", {"learning_rate": -3e-4}, r"learning_rate = -0.0003 must be a number in \(0, inf\)"),
         ("ppo", {"seed": 3}, "set by the training script"),
-        ("ppo", {"env_kwargs": {"tether_len": 3}}, "env_kwargs: .*unknown keyword"),
+        ("ppo", {"env_kwargs": {"tether_len": 3}}, "env_kwargs: .*unexpected keyword argument .tether_len."),
         ("ppo", {"env_kwargs": {"tether_length_km": 10.0}}, "tether_length_km = 10.0"),
         ("ppo", {"normalize": {"norm_obsv": True}}, r"unknown normalize key\(s\)"),
         ("ppo", {"normalize": {"gamma": 1.5}}, r"normalize.gamma = 1.5 must be a number in \(0, 1\]"),
@@ -547,7 +547,7 @@ def test_resume_extends_the_run_to_the_new_budget(tmp_path, ppo_run):
     assert evaluations["timesteps"].tolist() == [512, 1024, 1536, 2048] and evaluations["results"].shape == (4, 2)
     assert [c.timesteps for c in runs.checkpoints(run)] == [2048, 1536, 1024, 512]  # and checkpoint frequency
     assert _info(run)["resumes"][0]["from_timesteps"] == 1024
-    with pytest.raises(errors.RunFolderError, match="nothing to resume; extend it with --timesteps N, N > 2048"):
+    with pytest.raises(errors.RunFolderError, match="nothing to resume; extend it with --timesteps N, N >= 2560"):
         train.main(["--resume", str(run), "--no-progress"])
 
 
@@ -735,7 +735,8 @@ def test_ship_refuses_a_model_that_does_not_load_and_replaces_nothing(tmp_path, 
     before = {p.name: p.read_bytes() for p in shipped.iterdir()}
     broken = _copy(ppo_run, tmp_path / "broken")
     (broken / "model.zip").write_bytes((broken / "model.zip").read_bytes()[:1000])
-    message = cli_error(ship.main, [str(broken)], capsys)
+    model_folder.write_manifest(broken)  # trusted as it is: the check that loads it must refuse it
+    message = cli_error(ship.main, [str(broken), "--force"], capsys)
     assert "the model does not load or act" in message and "nothing shipped" in message
     assert {p.name: p.read_bytes() for p in shipped.iterdir()} == before
     assert sorted(p.name for p in shipped.parent.iterdir()) == ["ppo"]  # no staging folder left
@@ -854,6 +855,7 @@ def test_sb3_agent_applies_the_slew_limit_it_was_trained_with(tmp_path, ppo_run)
     raw = yaml.safe_load((limited / "config.yaml").read_text())
     raw[ENV]["env_kwargs"] = {"action_rate_limit_per_s": 0.02}
     (limited / "config.yaml").write_text(yaml.safe_dump(raw))
+    model_folder.write_manifest(limited)
     free, slewed = SB3Agent(ppo_run), SB3Agent(limited)
     assert free.max_step is None and slewed.max_step == pytest.approx(0.01)
     obs = np.zeros((64, 10), dtype=np.float32)

@@ -28,8 +28,9 @@ from scripts import tune
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = "AtmoTether-v0"
-#: Tiny trials: 2 environments, 10 s episodes (20 steps), 256 steps (or one rollout), 2 evaluations of 2 episodes.
-TINY = {"n_envs": 2, "n_epochs": 1}
+#: Tiny trials: 2 environments, 10 s episodes (20 steps), 256 steps (or one rollout), 2 evaluations of 2 episodes;
+#: mini-batches of at most the configs' rollout (n_steps 256 x 2 environments).
+TINY = {"n_envs": 2, "n_epochs": 1, "batch_size": 256}
 TRIAL = ["--trial-timesteps", "256", "--evaluations", "2", "--eval-episodes", "2", "--no-progress"]
 
 
@@ -361,6 +362,12 @@ def test_a_missing_config_and_a_study_joined_with_other_settings(tmp_path, monke
     monkeypatch.chdir(tmp_path)
     assert "missing.yaml does not exist" in _cli_error(["--config", "missing.yaml"], capsys)
     config = _tiny_config(tmp_path)
+    line = _cli_error(["--config", str(config), "--trials", "0", *TRIAL], capsys)
+    assert "--trials 0 writes the best config of an existing study, and there is no study ppo_residual" in line
+    assert not (tmp_path / "tune").exists()  # nothing to read: nothing created
+    settings = tuning.TuneSettings(trial_timesteps=256, evaluations=2, eval_episodes=2)  # TRIAL's
+    raw = yaml.safe_load(config.read_text())
+    tuning.open_study("ppo_residual", tuning.open_storage(None, "ppo_residual"), raw, "ppo", settings)
     assert "has no completed trial" in _cli_error(["--config", str(config), "--trials", "0", *TRIAL], capsys)
     line = _cli_error(["--config", str(config), "--trials", "0", *TRIAL, "--seed", "1"], capsys)
     assert "--study ppo_residual was made with other settings (seed = 0; here seed = 1)" in line

@@ -66,7 +66,7 @@ def test_termination_reason_in_infos():
     venv.reset(seed=0)
     _, _, terminated, _, infos = venv.step(np.array([[-1.0], [0.5]], np.float32))
     assert terminated.tolist() == [True, False]
-    assert infos["termination"][0] == "slack_tether" and infos["_termination"].tolist() == [True, False]
+    assert infos["termination"].tolist() == ["slack_tether", ""] and infos["_termination"].tolist() == [True, True]
 
 
 def test_vector_env_rejects_bad_input():
@@ -78,7 +78,7 @@ def test_vector_env_rejects_bad_input():
         venv.step(np.zeros((3, 1), np.float32))
     with pytest.raises(ValueError, match="num_envs = 0"):
         AtmoTetherVectorEnv(num_envs=0)
-    with pytest.raises(TypeError, match="unknown keyword"):
+    with pytest.raises(TypeError, match="unexpected keyword argument 'bulge'"):
         AtmoTetherVectorEnv(num_envs=2, bulge=0.1)
 
 

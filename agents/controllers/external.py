@@ -2,8 +2,8 @@
 agent of the evaluation harness, paired with the LQR on the same episodes.
 
 A policy trained with another library (CleanRL, RLlib, a JAX network) is named on the command line as
-``--agents NAME=package.module:attribute``: the module is imported (it must be on ``sys.path``) and the
-attribute is used as it is:
+``--agents NAME=package.module:attribute``: the module is imported from ``sys.path`` with the current
+directory first (as ``python -m`` and uvicorn do), and the attribute is used as it is:
 
 * an object with ``predict(observation, state, episode_start, deterministic)`` (SB3's interface) is the agent;
 * any other callable is called as ``policy(observations)`` on a batch, shape (n, 10) float32, and must return
@@ -17,7 +17,9 @@ at +/-1.
 
 from __future__ import annotations
 
+import os
 import re
+import sys
 from collections.abc import Callable
 from importlib import import_module
 from typing import Any
@@ -51,6 +53,8 @@ def import_policy(reference: str) -> Any:
     if not is_reference(reference):
         raise PolicyImportError(f"policy {reference!r} is not of the form package.module:attribute")
     module_name, _, attribute = reference.partition(":")
+    if os.getcwd() not in sys.path and "" not in sys.path:
+        sys.path.insert(0, os.getcwd())
     try:
         obj: Any = import_module(module_name)
     except ImportError as err:

@@ -21,10 +21,8 @@ Through whole orbits two more things matter (measured in ``docs/orbit.md``):
 * **The tether angle's weight.** The paper's ``Q`` weights theta_t 1e9 times less than the altitude, which
   leaves the tether-swing mode to drift for thousands of seconds after a large recovery; over an orbit it
   drifts into the region where the tether slackens. ``DEFAULT_Q_SLOW`` raises that one weight from 0.1 to
-  300: in the design sweep (40 whole-orbit episodes, bulge-tracking thrust, 300 km) failures fell from 4 to 1
-  and the residual altitude oscillation stayed below 0.9 km; 1000 and more lost no episode but let the
-  residual exceed 1 km. On the orbit suite the agent succeeds in 100 of 100 episodes (87 with the thrust
-  held).
+  300. The design sweep behind that value and the agent's results over whole orbits are measured in
+  ``docs/orbit.md``.
 """
 
 from __future__ import annotations
@@ -52,16 +50,27 @@ class LQRAgent:
 
     Parameters
     ----------
-    env: an ``AtmoTether-v0`` environment, wrapped or not: single, Gymnasium vector or SB3 VecEnv (or its
+    env
+        An ``AtmoTether-v0`` environment, wrapped or not: single, Gymnasium vector or SB3 VecEnv (or its
         :class:`~tether_env.envs.atmotether.AtmoTetherTask`); its equilibrium, linearisation and control
         period define the design.
-    Q_slow, R_slow: slow-LQR weights on (R_p, theta_t, Rdot_p, phidot, thetadot_t), normalised units
-        (default: ``DEFAULT_Q_SLOW`` and the paper's R).
-    plate_frequency, plate_damping: the closed-loop plate poles, rad/s and -.
-    slow_limit: bound on the slow part of the command, units of lambda.
-    slew_per_s: largest change of lambda per second.
-    bulge_feedforward: feed the bulge's periodic steady state forward (the amplitude the environment is
-        configured with; its phase is observed) and regulate the deviation from it.
+    Q_slow, R_slow
+        Slow-LQR weights on (R_p, theta_t, Rdot_p, phidot, thetadot_t), normalised units (default:
+        ``DEFAULT_Q_SLOW`` and the paper's R).
+    plate_frequency, plate_damping
+        The closed-loop plate poles, rad/s and dimensionless.
+    slow_limit
+        Bound on the slow part of the command, units of lambda.
+    slew_per_s
+        Largest change of lambda per second, > 0.
+    bulge_feedforward
+        Feed the bulge's periodic steady state forward (the amplitude the environment is configured with; its
+        phase is observed) and regulate the deviation from it.
+
+    Raises
+    ------
+    ValueError
+        If ``env`` is not an AtmoTether-v0 environment, or ``slew_per_s`` is not positive.
     """
 
     def __init__(

@@ -1,35 +1,218 @@
 """Trained Stable-Baselines3 policies behind the same ``predict`` as the LQR agent.
 
-A model folder (:mod:`agents.workbench.runs`) holds ``model.zip`` (the SB3 policy), ``config.yaml`` (the config it was
-trained with) and, if that config normalises, ``normalization.npz`` (the frozen observation statistics, plain
-arrays); ``agents/models/ppo`` and ``agents/models/sac`` are the shipped ones, and every finished run folder
-of ``scripts/train.py`` is one too. A folder that lacks one of them is refused with an error naming the file:
-without them the policy would act as a different controller. The agent normalises observations with the
-statistics, then asks the policy for its deterministic action.
+A model folder (:mod:`agents.controllers.model_folder`) holds ``model.zip`` (the SB3 policy), ``config.yaml``
+(the config it was trained with), ``normalization.npz`` if that config normalises (the frozen observation
+statistics, plain arrays) and ``manifest.json`` (what the folder is); ``agents/models/ppo`` and
+``agents/models/sac`` are the shipped ones, and every finished run folder of ``atmotether train`` is one too. A
+folder that lacks one of them, or whose files are not the ones its manifest records, is refused with an error
+naming the file: without them the policy would act as a different controller. The agent normalises
+observations with the statistics, then asks the policy for its deterministic action.
 
 If the policy was trained with a slew limit (``action_rate_limit_per_s`` in its config's ``env_kwargs``),
 the agent applies the same limit to its own commands, against the previous lambda in the observation, as
 the LQR agent does: the limit is part of the controller the policy learned to be, so it goes wherever the
 policy goes, whatever environment evaluates it.
 
-Loading runs no pickle of this project's (the statistics are an npz read with ``allow_pickle=False``), but
-SB3's own ``load`` of ``model.zip`` unpickles part of the archive with ``cloudpickle`` (the policy class, the
-spaces, the schedules): load only model folders you trust. See :mod:`agents.workbench.runs`.
+Loading runs no code of the folder's. SB3's own ``load`` unpickles (with ``cloudpickle``) every entry of the
+archive's ``data`` that it stored so (the policy class, the spaces, the schedules, ...), so a crafted
+``model.zip`` could run anything. :func:`load_sb3_model` reads the archive itself: every such entry must be one
+it knows (:func:`supplied_objects`), and is rebuilt from the algorithm, the validated config and the
+environment's observation contract and handed to SB3 as ``custom_objects``, which SB3 then never unpickles; an
+entry it does not know (a newer SB3, or a file that is not a plain SB3 model) is refused, naming it. The weights
+are tensors read with ``torch.load(weights_only=True)``. Resuming training is another matter: it loads your own
+checkpoints with SB3's ``load`` and their replay buffers are pickles (:mod:`agents.workbench.runs`).
 """
 
 from __future__ import annotations
 
+import inspect
+import io
+import json
+import zipfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from agents.config import algorithm_class
-from agents.controllers.model_folder import read_model_folder
+from agents.config import POLICIES, TrainConfig, algorithm_class
+from agents.controllers.manifest import bytes_sha256
+from agents.controllers.model_folder import MODEL, read_model_folder
 from agents.errors import RunFolderError
 from tether_env.envs.atmotether import AtmoTetherConfig
-from tether_env.envs.observation import slew_limited
+from tether_env.envs.observation import action_space, observation_space, slew_limited
+
+#: The key SB3 marks a cloudpickled entry of ``data`` with (``stable_baselines3.common.save_util``).
+SERIALIZED = ":serialized:"
+#: Entries of SB3's ``data`` that only training uses, and that ``_setup_model`` or ``learn`` rebuild when None.
+_TRAINING_STATE = (
+    "_last_obs",
+    "_last_episode_starts",
+    "_last_original_obs",
+    "_last_lstm_states",
+    "ep_info_buffer",
+    "ep_success_buffer",
+    "action_noise",
+    "rollout_buffer_class",
+    "replay_buffer_class",
+)
+_OFF_POLICY = ("sac", "tqc")
+
+
+def _constructor_value(config: TrainConfig, key: str) -> Any:
+    """The config's value of the algorithm's keyword ``key``, or the constructor's default."""
+    if key in config.hyperparams:
+        return config.hyperparams[key]
+    parameter = inspect.signature(algorithm_class(config.algorithm).__init__).parameters.get(key)
+    return None if parameter is None else parameter.default
+
+
+def _initial_value(value: Any) -> float | None:
+    """A schedule of the config (a number or ``lin_<x>``) as its initial value; None stays None."""
+    if value is None:
+        return None
+    return float(value[4:]) if isinstance(value, str) else float(value)
+
+
+def _constant(value: float) -> Callable[[float], float]:
+    def schedule(progress_remaining: float) -> float:
+        return value
+
+    return schedule
+
+
+def policy_kwargs(config: TrainConfig) -> dict[str, Any]:
+    """The policy keywords a model of ``config`` was built with: the config's (activations as torch classes),
+    and ``use_sde`` where the algorithm adds it (SAC, TQC)."""
+    kwargs = dict(config.algorithm_kwargs()["policy_kwargs"])
+    if config.algorithm in _OFF_POLICY:
+        kwargs["use_sde"] = bool(_constructor_value(config, "use_sde"))
+    return kwargs
+
+
+def supplied_objects(config: TrainConfig) -> dict[str, Any]:
+    """What :func:`load_sb3_model` hands SB3 as ``custom_objects`` in place of every entry of ``data`` that SB3
+    would unpickle: the policy class from the algorithm and the config's policy name, the keywords from the
+    config, the spaces from the observation contract, the schedules as constants (their initial values: a loaded
+    model acts; training goes on from checkpoints), SAC's and TQC's ``train_freq`` and ``target_entropy`` from
+    the config, and the training-only state as None."""
+    cls = algorithm_class(config.algorithm)
+    learning_rate = _initial_value(_constructor_value(config, "learning_rate"))
+    out: dict[str, Any] = {
+        "policy_class": cls.policy_aliases[POLICIES[config.algorithm]],
+        "policy_kwargs": policy_kwargs(config),
+        "observation_space": observation_space(),
+        "action_space": action_space(),
+        "learning_rate": learning_rate,
+        "lr_schedule": _constant(learning_rate),
+        **dict.fromkeys(_TRAINING_STATE),
+    }
+    for key in ("clip_range", "clip_range_vf"):  # PPO's and RecurrentPPO's
+        if key in inspect.signature(cls.__init__).parameters:
+            out[key] = _initial_value(_constructor_value(config, key))
+    if config.algorithm in _OFF_POLICY:
+        freq = _constructor_value(config, "train_freq")
+        out["train_freq"] = tuple(freq) if isinstance(freq, (list, tuple)) else int(freq)
+        entropy = _constructor_value(config, "target_entropy")  # "auto": -(action dimensions), as SAC and TQC set it
+        out["target_entropy"] = -float(np.prod(action_space().shape)) if entropy == "auto" else float(entropy)
+    return out
+
+
+def _described(entry: Any) -> dict[str, Any] | None:
+    """What SB3 wrote beside a pickled entry for humans (its first-level attributes), or a plain entry itself."""
+    if isinstance(entry, dict):
+        return {k: v for k, v in entry.items() if not k.startswith(":") and k != "device"}
+    return None
+
+
+def _description(value: Any) -> Any:
+    """``value`` as SB3's ``data_to_json`` describes it: itself if it is JSON, else its ``str``."""
+    try:
+        json.dumps(value)
+    except TypeError:
+        return str(value)
+    return value
+
+
+def _check_space(source: Path, key: str, entry: Any, space: Any) -> None:
+    described = _described(entry) or {}
+    shape, dtype = described.get("_shape"), described.get("dtype")
+    if shape is None or dtype is None:
+        raise RunFolderError(f"{source}: data.{key} does not say its shape and dtype: not a model of AtmoTether-v0")
+    if tuple(shape) != space.shape or str(dtype) != str(space.dtype):
+        raise RunFolderError(
+            f"{source}: data.{key} is of shape {tuple(shape)} and dtype {dtype}; AtmoTether-v0's is of shape "
+            f"{space.shape} and dtype {space.dtype}"
+        )
+    for bound in ("low", "high"):
+        text = described.get(bound)
+        try:
+            values = np.array(str(text).strip("[]").split(), dtype=np.float64)
+        except ValueError:
+            continue  # an abbreviated or unusual print: the shape and the weights' shapes still have to fit
+        if values.shape == space.shape and not np.array_equal(values, getattr(space, bound)):
+            raise RunFolderError(f"{source}: data.{key}.{bound} = {text}; AtmoTether-v0's is {getattr(space, bound)}")
+
+
+def load_sb3_model(blob: bytes, source: Path, config: TrainConfig) -> Any:
+    """The SB3 model in the bytes ``blob`` of ``source`` (a ``model.zip``) of ``config``'s algorithm, loaded
+    without unpickling anything (see the module's notes).
+
+    :param blob: the archive's bytes (read once, so that what is checked is what is loaded).
+    :param source: where they came from, for the messages.
+    :param config: the validated config the model was trained with.
+    :raises RunFolderError: naming the file and the entry that is not what a model of ``config`` holds.
+    """
+    import torch
+
+    try:
+        with zipfile.ZipFile(io.BytesIO(blob)) as archive:
+            names = archive.namelist()
+            if "data" not in names:
+                raise RunFolderError(f"{source} has no 'data' entry: not a Stable-Baselines3 model")
+            data = json.loads(archive.read("data").decode())
+            for name in names:
+                if name.endswith(".pth"):
+                    try:
+                        torch.load(io.BytesIO(archive.read(name)), map_location="cpu", weights_only=True)
+                    except Exception as err:  # an entry that is not plain tensors: whatever torch raises
+                        raise RunFolderError(
+                            f"{source}: entry {name} is not plain tensors ({type(err).__name__}: {err})"
+                        ) from None
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError) as err:
+        raise RunFolderError(f"{source} is not a readable zip archive ({err})") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise RunFolderError(f"{source}: its 'data' entry is not JSON ({err})") from None
+    if not isinstance(data, dict):
+        raise RunFolderError(f"{source}: its 'data' entry is a {type(data).__name__}, not a mapping")
+    supplied = supplied_objects(config)
+    pickled = sorted(k for k, v in data.items() if isinstance(v, dict) and SERIALIZED in v)
+    unknown = [k for k in pickled if k not in supplied]
+    if unknown:
+        raise RunFolderError(
+            f"{source}: data entries {unknown} are pickled objects that this loader does not rebuild, and it "
+            f"never unpickles (a Stable-Baselines3 version newer than the loader, or not a plain model); known: "
+            f"{sorted(supplied)}"
+        )
+    for key in ("observation_space", "action_space"):
+        _check_space(source, key, data.get(key), supplied[key])
+    stored = _described(data.get("policy_kwargs"))
+    expected = {k: _description(v) for k, v in supplied["policy_kwargs"].items()}
+    if stored is not None and stored != expected:
+        raise RunFolderError(
+            f"{source}: the model was built with policy_kwargs {stored}, but its config.yaml gives {expected}: "
+            "not the config it was trained with"
+        )
+    try:
+        model = algorithm_class(config.algorithm).load(io.BytesIO(blob), device="cpu", custom_objects=supplied)
+    except Exception as err:  # a truncated or foreign file: whatever SB3 raises, name the file
+        reason = " ".join(f"{type(err).__name__}: {err}".split())
+        raise RunFolderError(f"{source} does not load as a {config.algorithm} model ({reason})") from err
+    policy, space = supplied["policy_class"], supplied["observation_space"]
+    if not isinstance(model.policy, policy) or model.observation_space != space:
+        raise RunFolderError(f"{source}: the loaded model is not a {config.algorithm} policy of AtmoTether-v0")
+    return model
 
 
 class SB3Agent:
@@ -38,7 +221,7 @@ class SB3Agent:
     Parameters
     ----------
     model_dir: a model folder: ``model.zip``, ``config.yaml``, ``normalization.npz`` if the config
-        normalises, and ``run.json`` unless ``algorithm`` is given.
+        normalises, ``manifest.json``, and ``run.json`` unless ``algorithm`` is given.
     algorithm: one of :data:`agents.config.ALGORITHMS`; read from the folder's ``run.json`` when not given.
     """
 
@@ -47,11 +230,10 @@ class SB3Agent:
         self.algorithm = folder.algorithm
         self.config = folder.config
         self.stats = folder.normalization
-        try:
-            self.model = algorithm_class(folder.algorithm).load(folder.model, device="cpu")
-        except Exception as err:  # a truncated or foreign file: whatever SB3 raises, name the file
-            reason = " ".join(f"{type(err).__name__}: {err}".split())
-            raise RunFolderError(f"{folder.model} does not load as a {folder.algorithm} model ({reason})") from err
+        blob = folder.model.read_bytes()
+        if bytes_sha256(blob) != folder.manifest.files[MODEL]:  # changed since read_model_folder checked it
+            raise RunFolderError(f"{folder.model} changed while it was being loaded; load it again")
+        self.model = load_sb3_model(blob, folder.model, folder.config)
         self.observation_space = self.model.observation_space
         self.action_space = self.model.action_space
         if self.stats is not None and self.stats.obs_mean.shape != self.observation_space.shape:

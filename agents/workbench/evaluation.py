@@ -28,7 +28,8 @@ Every episode lasts the environment's default: ``RECOVERY_S`` plus one orbital p
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import gymnasium as gym
@@ -55,7 +56,91 @@ Predictor = Agent
 AgentFactory = Callable[[gym.Env], Agent]
 
 
-def run_episode(env: gym.Env, agent: Predictor, spec: EpisodeSpec) -> dict[str, Any]:
+@dataclass(frozen=True)
+class EpisodeResult:
+    """The metrics of one finished episode (the module docstring's table).
+
+    Parameters
+    ----------
+    suite, episode, seed, scenario
+        Which episode: its suite, index, reset seed and named scenario ("" if none).
+    episode_return
+        The undiscounted return (``return`` in the files).
+    steps
+        Control steps run.
+    terminated, termination
+        Whether it ended early, and why (:data:`tether_env.envs.kernels.REASONS`; "" if truncated).
+    success
+        Survived to the time limit with the final altitude error within :data:`SETTLED_KM`.
+    rms_altitude_error_km, max_altitude_error_km, initial_altitude_error_km
+        The altitude error's RMS, largest absolute value and value at the reset, km.
+    settling_time_s
+        First time after which the error stays within +/-1 km; NaN if it did not settle.
+    lambda_squared_integral
+        Integral of (lambda - lambda_eq)^2 dt, s.
+    saturation_fraction
+        Share of steps with |lambda| = 1.
+    residual_altitude_oscillation_km
+        Half the peak-to-peak altitude error after the recovery window; NaN if terminated.
+    bulge_apex_longitude_rad
+        The bulge apex set by the episode's options; NaN if the environment drew it.
+    agent
+        The agent's label ("" until the runner labels it).
+    series
+        For recorded episodes: ``time_s``, ``altitude_error_km``, ``lambda``, ``theta_p_deg``, ``tension_N``.
+    """
+
+    suite: str
+    episode: int
+    seed: int
+    episode_return: float
+    steps: int
+    terminated: bool
+    termination: str
+    success: bool
+    rms_altitude_error_km: float
+    max_altitude_error_km: float
+    settling_time_s: float
+    lambda_squared_integral: float
+    saturation_fraction: float
+    initial_altitude_error_km: float
+    residual_altitude_oscillation_km: float
+    scenario: str
+    bulge_apex_longitude_rad: float
+    agent: str = ""
+    series: Mapping[str, list[float]] | None = field(default=None, compare=False, repr=False)
+
+    def row(self) -> dict[str, Any]:
+        """The episode as a row of ``episodes.csv`` (:data:`EPISODE_COLUMNS`; the return as ``return``)."""
+        values = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "series"}
+        values["return"] = values.pop("episode_return")
+        return {column: values[column] for column in EPISODE_COLUMNS}
+
+
+#: The columns of ``episodes.csv``: every field of :class:`EpisodeResult` but the series.
+EPISODE_COLUMNS = (
+    "suite",
+    "agent",
+    "episode",
+    "seed",
+    "return",
+    "steps",
+    "terminated",
+    "termination",
+    "success",
+    "rms_altitude_error_km",
+    "max_altitude_error_km",
+    "settling_time_s",
+    "lambda_squared_integral",
+    "saturation_fraction",
+    "initial_altitude_error_km",
+    "residual_altitude_oscillation_km",
+    "scenario",
+    "bulge_apex_longitude_rad",
+)
+
+
+def run_episode(env: gym.Env, agent: Predictor, spec: EpisodeSpec) -> EpisodeResult:
     """Run ``agent`` for one episode of ``spec`` on ``env`` (made with ``spec.env_kwargs``).
 
     Returns the episode's metrics (:func:`episode_result`) and, if ``spec.record``, its time series under
@@ -99,7 +184,7 @@ def episode_result(
     termination: str,
     series: dict[str, NDArray[np.float64]],
     lam: NDArray[np.float64],
-) -> dict[str, Any]:
+) -> EpisodeResult:
     """The metrics of one finished episode (the module docstring's table), the one place they are computed.
 
     :param total: the undiscounted return.
@@ -115,34 +200,36 @@ def episode_result(
     outside = np.flatnonzero(np.abs(err) > SETTLED_KM)
     settled = not terminated and abs(err[-1]) <= SETTLED_KM
     settling = (times[outside[-1] + 1] if outside.size else 0.0) if settled else math.nan
-    result = {
-        "suite": spec.suite,
-        "episode": spec.index,
-        "seed": spec.seed,
-        "return": float(total),
-        "steps": len(lam),
-        "terminated": terminated,
-        "termination": termination,
-        "success": bool(settled),
-        "rms_altitude_error_km": float(np.sqrt(np.mean(err**2))) if np.all(np.isfinite(err)) else math.inf,
-        "max_altitude_error_km": float(np.max(np.abs(err))) if np.all(np.isfinite(err)) else math.inf,
-        "settling_time_s": float(settling),
-        "lambda_squared_integral": float(np.sum((lam - lam_eq) ** 2) * dt),
-        "saturation_fraction": float(np.mean(np.abs(lam) >= 1.0 - 1e-9)),
-        "initial_altitude_error_km": float(err[0]),
-        "residual_altitude_oscillation_km": residual,
-        "scenario": spec.scenario,
-        "bulge_apex_longitude_rad": float(spec.options.get("bulge_apex_longitude_rad", math.nan)),
-    }
+    recorded = None
     if spec.record:
-        result["series"] = {
+        recorded = {
             "time_s": times.tolist(),
             "altitude_error_km": err.tolist(),
             "lambda": [float(lam_eq), *lam.tolist()],
             "theta_p_deg": np.degrees(series["theta_p_rad"]).tolist(),
             "tension_N": series["tension_N"].tolist(),
         }
-    return result
+    finite = bool(np.all(np.isfinite(err)))
+    return EpisodeResult(
+        suite=spec.suite,
+        episode=spec.index,
+        seed=spec.seed,
+        episode_return=float(total),
+        steps=len(lam),
+        terminated=terminated,
+        termination=termination,
+        success=bool(settled),
+        rms_altitude_error_km=float(np.sqrt(np.mean(err**2))) if finite else math.inf,
+        max_altitude_error_km=float(np.max(np.abs(err))) if finite else math.inf,
+        settling_time_s=float(settling),
+        lambda_squared_integral=float(np.sum((lam - lam_eq) ** 2) * dt),
+        saturation_fraction=float(np.mean(np.abs(lam) >= 1.0 - 1e-9)),
+        initial_altitude_error_km=float(err[0]),
+        residual_altitude_oscillation_km=residual,
+        scenario=spec.scenario,
+        bulge_apex_longitude_rad=float(spec.options.get("bulge_apex_longitude_rad", math.nan)),
+        series=recorded,
+    )
 
 
 def is_recurrent(agent: Predictor) -> bool:
@@ -154,7 +241,7 @@ def is_recurrent(agent: Predictor) -> bool:
 
 def run_episodes(
     env_kwargs: dict[str, Any], agent: Predictor, specs: Sequence[EpisodeSpec], batch_size: int = BATCH_SIZE
-) -> list[dict[str, Any]]:
+) -> list[EpisodeResult]:
     """:func:`run_episode` for every spec of ``specs`` (all made with ``env_kwargs``), in lockstep: blocks of
     ``batch_size`` episodes advance together, one ``agent.predict`` on their observations and one batched
     physics step (:class:`~tether_env.envs.vector.TetherBatch`) per period.
@@ -180,7 +267,7 @@ def run_episodes(
     return out
 
 
-def _run_block(task: AtmoTetherTask, agent: Predictor, specs: list[EpisodeSpec], rows: int) -> list[dict[str, Any]]:
+def _run_block(task: AtmoTetherTask, agent: Predictor, specs: list[EpisodeSpec], rows: int) -> list[EpisodeResult]:
     """Up to ``rows`` episodes of ``task`` in one :class:`TetherBatch` of ``rows`` (the rest padding)."""
     n = len(specs)
     batch = TetherBatch(rows, task)
@@ -248,54 +335,54 @@ def _finite_mean_max(values: Sequence[float]) -> tuple[float, float]:
     return (float(np.mean(finite)), float(np.max(finite))) if finite else (math.nan, math.nan)
 
 
-def phase_bins(episodes: Sequence[dict[str, Any]], n_bins: int = PHASE_BINS) -> list[dict[str, Any]]:
+def phase_bins(episodes: Sequence[EpisodeResult], n_bins: int = PHASE_BINS) -> list[dict[str, Any]]:
     """Success rate, mean return and mean residual of the episodes in each of ``n_bins`` equal bins of the
     bulge apex phase (episodes without a set phase are left out)."""
     width = 2.0 * math.pi / n_bins
     bins = []
     for k in range(n_bins):
-        mine = [e for e in episodes if k * width <= e["bulge_apex_longitude_rad"] < (k + 1) * width]
-        residual, _ = _finite_mean_max([e["residual_altitude_oscillation_km"] for e in mine])
+        mine = [e for e in episodes if k * width <= e.bulge_apex_longitude_rad < (k + 1) * width]
+        residual, _ = _finite_mean_max([e.residual_altitude_oscillation_km for e in mine])
         bins.append(
             {
                 "phase_rad": [k * width, (k + 1) * width],
                 "n_episodes": len(mine),
-                "success_rate": float(np.mean([e["success"] for e in mine])) if mine else math.nan,
-                "mean_return": float(np.mean([e["return"] for e in mine])) if mine else math.nan,
+                "success_rate": float(np.mean([e.success for e in mine])) if mine else math.nan,
+                "mean_return": float(np.mean([e.episode_return for e in mine])) if mine else math.nan,
                 "residual_altitude_oscillation_km": residual,
             }
         )
     return bins
 
 
-def _split_scenarios(episodes: Sequence[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """The orbit suite's distribution episodes, and its named-scenario episodes reported apart."""
+def _split_scenarios(episodes: Sequence[EpisodeResult]) -> tuple[list[EpisodeResult], list[EpisodeResult]]:
+    """A suite's distribution episodes, and the named-scenario episodes its spec reports apart (the orbit
+    suite's paper-fig11)."""
 
-    def is_named(e: dict[str, Any]) -> bool:
-        suite = SUITE_SPECS.get(str(e.get("suite")))
-        return suite is not None and suite.scenarios_apart and bool(e.get("scenario"))
+    def is_named(e: EpisodeResult) -> bool:
+        suite = SUITE_SPECS.get(e.suite)
+        return suite is not None and suite.scenarios_apart and bool(e.scenario)
 
     return [e for e in episodes if not is_named(e)], [e for e in episodes if is_named(e)]
 
 
-def aggregate(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
+def aggregate(episodes: Sequence[EpisodeResult]) -> dict[str, Any]:
     """The suite metrics of one agent's episodes (see the module docstring). In the orbit suite the named
     scenario's episode is reported on its own (``paper-fig11``) and the phase bins are added."""
     episodes, scenario = _split_scenarios(episodes)
-    returns = [e["return"] for e in episodes]
+    returns = [e.episode_return for e in episodes]
     mean, lo, hi = mean_ci95(returns)
-    settling = [e["settling_time_s"] for e in episodes if math.isfinite(e["settling_time_s"])]
-    residual_mean, residual_max = _finite_mean_max(
-        [e.get("residual_altitude_oscillation_km", math.nan) for e in episodes]
-    )
+    settling = [e.settling_time_s for e in episodes if math.isfinite(e.settling_time_s)]
+    residual_mean, residual_max = _finite_mean_max([e.residual_altitude_oscillation_km for e in episodes])
     extra: dict[str, Any] = {}
-    if any(math.isfinite(e.get("bulge_apex_longitude_rad", math.nan)) for e in episodes):
+    if any(math.isfinite(e.bulge_apex_longitude_rad) for e in episodes):
         bins = phase_bins(episodes)
         extra["phase_bins"] = bins
         extra["worst_phase_bin"] = min(bins, key=lambda b: (b["success_rate"], b["mean_return"]))
     for e in scenario:
-        extra[e["scenario"]] = {
-            k: e[k]
+        row = e.row()
+        extra[e.scenario] = {
+            k: row[k]
             for k in (
                 "return",
                 "success",
@@ -307,29 +394,29 @@ def aggregate(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
         }
     return {
         "n_episodes": len(episodes),
-        "success_rate": float(np.mean([e["success"] for e in episodes])),
+        "success_rate": float(np.mean([e.success for e in episodes])),
         "mean_return": mean,
         "mean_return_ci95": [lo, hi],
-        "rms_altitude_error_km": float(np.mean([e["rms_altitude_error_km"] for e in episodes])),
-        "max_altitude_error_km": float(np.max([e["max_altitude_error_km"] for e in episodes])),
+        "rms_altitude_error_km": float(np.mean([e.rms_altitude_error_km for e in episodes])),
+        "max_altitude_error_km": float(np.max([e.max_altitude_error_km for e in episodes])),
         "settling_time_s": float(np.median(settling)) if settling else math.nan,
         "settled_fraction": len(settling) / len(episodes),
-        "lambda_squared_integral": float(np.mean([e["lambda_squared_integral"] for e in episodes])),
-        "saturation_fraction": float(np.mean([e["saturation_fraction"] for e in episodes])),
+        "lambda_squared_integral": float(np.mean([e.lambda_squared_integral for e in episodes])),
+        "saturation_fraction": float(np.mean([e.saturation_fraction for e in episodes])),
         "residual_altitude_oscillation_km": residual_mean,
         "max_residual_altitude_oscillation_km": residual_max,
         "terminations": {
-            reason: sum(e["termination"] == reason for e in episodes)
-            for reason in sorted({e["termination"] for e in episodes if e["termination"]})
+            reason: sum(e.termination == reason for e in episodes)
+            for reason in sorted({e.termination for e in episodes if e.termination})
         },
         **extra,
     }
 
 
-def paired_difference(episodes: Sequence[dict[str, Any]], reference: Sequence[dict[str, Any]]) -> dict[str, Any]:
+def paired_difference(episodes: Sequence[EpisodeResult], reference: Sequence[EpisodeResult]) -> dict[str, Any]:
     """Mean paired return difference (agent - reference) with its 95% t-interval, episode by episode."""
-    ref = {e["episode"]: e["return"] for e in _split_scenarios(reference)[0]}
-    diffs = [e["return"] - ref[e["episode"]] for e in _split_scenarios(episodes)[0]]
+    ref = {e.episode: e.episode_return for e in _split_scenarios(reference)[0]}
+    diffs = [e.episode_return - ref[e.episode] for e in _split_scenarios(episodes)[0]]
     mean, lo, hi = mean_ci95(diffs)
     return {"mean": mean, "ci95": [lo, hi]}
 

@@ -119,9 +119,9 @@ def run_with_correction(
     command before its slew limit (the per-step values, without the initial state)."""
     spec = EpisodeSpec("orbit", 0, {}, seed, options, record=True)
     result = run_episode(env, CorrectedAgent(agent, knots_s, correction), spec)
-    series = {k: np.asarray(v[1:], dtype=float) for k, v in result["series"].items()}
+    series = {k: np.asarray(v[1:], dtype=float) for k, v in (result.series or {}).items()}
     return Trajectory(
-        series["time_s"], series["altitude_error_km"], series["lambda"], series["tension_N"], result["termination"]
+        series["time_s"], series["altitude_error_km"], series["lambda"], series["tension_N"], result.termination
     )
 
 
@@ -201,11 +201,11 @@ def failing_cases(thrust_law: str, seed: int, workers: int) -> list[Case]:
     order of their bulge apex phase (the suite runs on :mod:`agents.workbench.runner`)."""
     from agents.workbench.runner import plan_evaluation, run_evaluation
 
-    plan = plan_evaluation(["lqr"], ["orbit"], seed, workers=workers, thrust_law=thrust_law)
+    plan = plan_evaluation(["lqr"], ["orbit"], seed, workers=workers, thrust_law=thrust_law, anchors=False)
     options = {spec.seed: spec.options for spec in plan.specs if not spec.scenario}
-    lost = [e for e in run_evaluation(plan).episodes if e["terminated"] and not e["scenario"]]
-    lost.sort(key=lambda e: e["bulge_apex_longitude_rad"])
-    return [Case(e["seed"], options[e["seed"]], e["termination"], e["initial_altitude_error_km"]) for e in lost]
+    lost = [e for e in run_evaluation(plan).episodes if e.terminated and not e.scenario]
+    lost.sort(key=lambda e: e.bulge_apex_longitude_rad)
+    return [Case(e.seed, options[e.seed], e.termination, e.initial_altitude_error_km) for e in lost]
 
 
 def _optimise_worker(job: tuple[Case, dict[str, Any], int, int]) -> FeasibilityResult:

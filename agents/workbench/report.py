@@ -27,6 +27,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from agents.controllers.registry import make_agent
+from agents.workbench.evaluation import EPISODE_COLUMNS, EpisodeResult
 from agents.workbench.runner import Evaluation
 from tether_env import ENV_ID
 from tether_env.provenance import git_commit, package_versions
@@ -41,26 +42,6 @@ METRICS = (
     "saturation_fraction",
     "residual_altitude_oscillation_km",
     "max_residual_altitude_oscillation_km",
-)
-EPISODE_COLUMNS = (
-    "suite",
-    "agent",
-    "episode",
-    "seed",
-    "return",
-    "steps",
-    "terminated",
-    "termination",
-    "success",
-    "rms_altitude_error_km",
-    "max_altitude_error_km",
-    "settling_time_s",
-    "lambda_squared_integral",
-    "saturation_fraction",
-    "initial_altitude_error_km",
-    "residual_altitude_oscillation_km",
-    "scenario",
-    "bulge_apex_longitude_rad",
 )
 PAPER_SCENARIOS = ("paper-fig10", "paper-fig11")
 FRAME_SCENARIO = "paper-fig11"
@@ -80,19 +61,19 @@ def render_frame(agent_name: str, scenario: str, path: Path, at_s: float = FRAME
     env.close()
 
 
-def plot_paper(episodes: Sequence[dict[str, Any]], out: Path) -> list[str]:
+def plot_paper(episodes: Sequence[EpisodeResult], out: Path) -> list[str]:
     """``paper-fig10.png`` and ``paper-fig11.png`` in ``out`` from the paper suite's recorded episodes (every
     agent's, overlaid); the file names."""
     names = []
     for index, scenario in enumerate(PAPER_SCENARIOS):
         fig = Figure(figsize=(8, 8))
         axes = fig.subplots(3, 1, sharex=True)
-        for r in (r for r in episodes if r["episode"] == index):
-            s = r["series"]
+        for r in (r for r in episodes if r.episode == index and r.series is not None):
+            s = r.series
             t = np.asarray(s["time_s"])
-            axes[0].plot(t, s["altitude_error_km"], label=r["agent"])
-            axes[1].plot(t, s["lambda"], label=r["agent"])
-            axes[2].plot(t, s["theta_p_deg"], label=r["agent"])
+            axes[0].plot(t, s["altitude_error_km"], label=r.agent)
+            axes[1].plot(t, s["lambda"], label=r.agent)
+            axes[2].plot(t, s["theta_p_deg"], label=r.agent)
         axes[0].axhspan(-1, 1, color="green", alpha=0.1)
         axes[0].set_ylabel("altitude error (km)")
         axes[1].set_ylabel("lambda applied")
@@ -121,16 +102,16 @@ def _fmt(value: Any) -> str:
     return str(value)
 
 
-def _paper_rows(episodes: Sequence[dict[str, Any]]) -> list[str]:
+def _paper_rows(episodes: Sequence[EpisodeResult]) -> list[str]:
     lines = [
         "| scenario | agent | return | settling time (s) | max error (km) | RMS error (km) | termination |",
         "|---|---|---|---|---|---|---|",
     ]
-    for e in (e for e in episodes if e["suite"] == "paper"):
+    for e in (e for e in episodes if e.suite == "paper"):
         lines.append(
-            f"| paper-fig{10 + e['episode']} | {e['agent']} | {_fmt(e['return'])} | "
-            f"{_fmt(e['settling_time_s'])} | {_fmt(e['max_altitude_error_km'])} | "
-            f"{_fmt(e['rms_altitude_error_km'])} | {e['termination'] or 'none'} |"
+            f"| {e.scenario} | {e.agent} | {_fmt(e.episode_return)} | "
+            f"{_fmt(e.settling_time_s)} | {_fmt(e.max_altitude_error_km)} | "
+            f"{_fmt(e.rms_altitude_error_km)} | {e.termination or 'none'} |"
         )
     return [*lines, ""]
 
@@ -160,12 +141,60 @@ def metric_rows(per_agent: dict[str, dict[str, Any]]) -> list[str]:
     return [*lines, f"| terminations | {' | '.join(terms)} |", ""]
 
 
+def _interval(mean: float, ci: Sequence[float], signed: bool = False) -> str:
+    sign = "+" if signed and mean > 0 else ""
+    return f"{sign}{_fmt(mean)} [{_fmt(ci[0])}, {_fmt(ci[1])}]"
+
+
+def summary_markdown(results: dict[str, dict[str, dict[str, Any]]], episodes: Sequence[EpisodeResult]) -> str:
+    """One table of every suite and agent, the one the README and the docs publish: per suite the success rate,
+    the mean return with its 95% t-interval, the paired difference to the LQR's with its interval, and the
+    normalised score (trim 0, LQR 100); for the paper suite each scenario's outcome."""
+    agents = list(next(iter(results.values())))
+    lines = [
+        "| suite | metric | " + " | ".join(agents) + " |",
+        "|---|---|" + "---|" * len(agents),
+    ]
+    for suite, per_agent in results.items():
+        n = next(iter(per_agent.values()))["n_episodes"]
+        if suite == "paper":
+            cells = []
+            for agent in agents:
+                mine = [e for e in episodes if e.suite == suite and e.agent == agent]
+                cells.append(" / ".join("held" if e.success else (e.termination or "outside 1 km") for e in mine))
+            lines.append(f"| paper | fig10 / fig11 | {' | '.join(cells)} |")
+            scores = [_fmt(m.get("normalized_score", math.nan)) for m in per_agent.values()]
+            lines.append(f"| | normalised score | {' | '.join(scores)} |")
+            continue
+        rows = {
+            "success rate": [_fmt(m["success_rate"]) for m in per_agent.values()],
+            "mean return [95% CI]": [_interval(m["mean_return"], m["mean_return_ci95"]) for m in per_agent.values()],
+            "return - LQR's, paired [95% CI]": [
+                _interval(d["mean"], d["ci95"], signed=True) if (d := m.get("paired_return_difference_vs_lqr")) else ""
+                for m in per_agent.values()
+            ],
+            "normalised score": [_fmt(m.get("normalized_score", math.nan)) for m in per_agent.values()],
+        }
+        for k, (metric, cells) in enumerate(rows.items()):
+            head = f"{suite} ({n})" if k == 0 else ""
+            lines.append(f"| {head} | {metric} | {' | '.join(cells)} |")
+    return "\n".join(lines) + "\n"
+
+
 def results_markdown(
-    results: dict[str, dict[str, dict[str, Any]]], episodes: Sequence[dict[str, Any]], command: str
+    results: dict[str, dict[str, dict[str, Any]]], episodes: Sequence[EpisodeResult], command: str
 ) -> str:
-    """``results.md``: per suite the metrics of every agent (and the paper suite's episodes, the orbit suite's
-    phase bins)."""
-    lines = ["# AtmoTether-v0 evaluation", "", f"`{command}`", ""]
+    """``results.md``: the summary table (:func:`summary_markdown`), then per suite the metrics of every agent
+    (and the paper suite's episodes, the orbit suites' phase bins)."""
+    lines = [
+        "# AtmoTether-v0 evaluation",
+        "",
+        f"`{command}`",
+        "",
+        "## Summary",
+        "",
+        summary_markdown(results, episodes),
+    ]
     for suite, per_agent in results.items():
         lines += [f"## {suite}", ""]
         if suite == "paper":
@@ -226,11 +255,11 @@ def write_evaluation(evaluation: Evaluation, out: Path, command: str = "") -> li
     with (out / "episodes.csv").open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=EPISODE_COLUMNS, extrasaction="ignore")
         writer.writeheader()
-        writer.writerows(episodes)
+        writer.writerows(e.row() for e in episodes)
     (out / "results.md").write_text(results_markdown(results, episodes, command))
     figures = []
     if "paper" in plan.suites:
-        figures = plot_paper([e for e in episodes if e["suite"] == "paper"], out)
+        figures = plot_paper([e for e in episodes if e.suite == "paper"], out)
         for agent, label in zip(plan.agents, plan.labels, strict=True):
             name = f"frame_{FRAME_SCENARIO}_{label}.png"
             render_frame(agent, FRAME_SCENARIO, out / name)

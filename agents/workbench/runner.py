@@ -21,7 +21,7 @@ import json
 import multiprocessing
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import gymnasium as gym
@@ -30,7 +30,14 @@ from tqdm import tqdm
 
 from agents.controllers.base import Agent
 from agents.controllers.registry import BASELINE, REFERENCE, AgentKind, agent_label, make_agent, parse_agent
-from agents.workbench.evaluation import BATCH_SIZE, aggregate, normalized_score, paired_difference, run_episodes
+from agents.workbench.evaluation import (
+    BATCH_SIZE,
+    EpisodeResult,
+    aggregate,
+    normalized_score,
+    paired_difference,
+    run_episodes,
+)
 from agents.workbench.suites import EpisodeSpec, suite_episodes
 from tether_env import ENV_ID
 
@@ -60,7 +67,7 @@ class Evaluation:
     """
 
     plan: EvaluationPlan
-    episodes: list[dict[str, Any]]
+    episodes: list[EpisodeResult]
     results: dict[str, dict[str, dict[str, Any]]]
     elapsed_s: float
 
@@ -133,7 +140,7 @@ def chunks(specs: Sequence[EpisodeSpec]) -> list[list[EpisodeSpec]]:
     ]
 
 
-def run_task(task: Task) -> list[dict[str, Any]]:
+def run_task(task: Task) -> list[EpisodeResult]:
     """Run one agent on episodes that share their environment keywords, as one batch
     (:func:`agents.workbench.evaluation.run_episodes`)."""
     agent_name, specs = task
@@ -149,26 +156,23 @@ def run_task(task: Task) -> list[dict[str, Any]]:
     return run_labelled(agent, agent_label(agent_name), specs)
 
 
-def run_labelled(agent: Agent, label: str, specs: Sequence[EpisodeSpec]) -> list[dict[str, Any]]:
+def run_labelled(agent: Agent, label: str, specs: Sequence[EpisodeSpec]) -> list[EpisodeResult]:
     """:func:`~agents.workbench.evaluation.run_episodes` of ``agent`` on episodes that share their environment
     keywords, each result labelled ``label``."""
-    out = run_episodes(dict(specs[0].env_kwargs), agent, specs)
-    for result in out:
-        result["agent"] = label
-    return out
+    return [replace(result, agent=label) for result in run_episodes(dict(specs[0].env_kwargs), agent, specs)]
 
 
 def summarize(
-    episodes: Sequence[dict[str, Any]], suites: Sequence[str], labels: Sequence[str]
+    episodes: Sequence[EpisodeResult], suites: Sequence[str], labels: Sequence[str]
 ) -> dict[str, dict[str, dict[str, Any]]]:
     """``{suite: {label: metrics}}`` of the episodes: each agent paired against the reference (the LQR) when it
     is there, and scored between the baseline and the reference when both are (:func:`normalized_score`)."""
     results: dict[str, dict[str, dict[str, Any]]] = {}
     for suite in suites:
         results[suite] = {}
-        reference = [e for e in episodes if e["suite"] == suite and e["agent"] == REFERENCE]
+        reference = [e for e in episodes if e.suite == suite and e.agent == REFERENCE]
         for label in labels:
-            mine = [e for e in episodes if e["suite"] == suite and e["agent"] == label]
+            mine = [e for e in episodes if e.suite == suite and e.agent == label]
             results[suite][label] = aggregate(mine)
             if label != REFERENCE and REFERENCE in labels:
                 results[suite][label]["paired_return_difference_vs_lqr"] = paired_difference(mine, reference)
@@ -186,7 +190,7 @@ def run_evaluation(plan: EvaluationPlan, progress: bool = True) -> Evaluation:
     """
     tasks = _tasks(plan)
     start = time.time()
-    episodes: list[dict[str, Any]] = []
+    episodes: list[EpisodeResult] = []
     with tqdm(total=len(plan.specs) * len(plan.agents), desc="episodes", unit="ep", disable=not progress) as bar:
         if plan.workers == 1:
             for task in tasks:
@@ -197,6 +201,6 @@ def run_evaluation(plan: EvaluationPlan, progress: bool = True) -> Evaluation:
                 for group in pool.imap_unordered(run_task, tasks):
                     episodes += group
                     bar.update(len(group))
-    episodes.sort(key=lambda e: (plan.suites.index(e["suite"]), plan.labels.index(e["agent"]), e["episode"]))
+    episodes.sort(key=lambda e: (plan.suites.index(e.suite), plan.labels.index(e.agent), e.episode))
     elapsed = time.time() - start
     return Evaluation(plan, episodes, summarize(episodes, plan.suites, plan.labels), elapsed)

@@ -9,6 +9,8 @@ A run folder (``runs/ppo_s1``, made by :mod:`agents.workbench.training`)::
                             command (and one entry per resume)
     model.zip               the final SB3 model
     normalization.npz       its VecNormalize statistics, as plain arrays (when the config normalises)
+    manifest.json           written with the final model: the algorithm, the config's hash, each file's SHA-256
+                            (agents/controllers/manifest.py)
     learning_curve.csv      timesteps, wall_s, mean_eval_return, std_eval_return: one row per evaluation
     eval/evaluations.npz    every evaluation: SB3's keys (timesteps, results, ep_lengths) and wall_s
     best/                   best_model.zip, normalization.npz and best.json (its timesteps, mean return)
@@ -16,8 +18,12 @@ A run folder (``runs/ppo_s1``, made by :mod:`agents.workbench.training`)::
                             checkpoint_<N>.json, written last, which marks checkpoint N complete
     tb/                     TensorBoard logs
 
-Every file is replaced atomically (written beside, then renamed), so a reader never sees half of one. A
-checkpoint's replay buffer is a pickle (SB3's format); it is read only to resume your own run.
+Every file is replaced atomically (written beside, then renamed), so a reader never sees half of one.
+
+Resuming trusts the run folder: :func:`load_checkpoint` loads a checkpoint with SB3's own ``load``, which
+unpickles parts of ``model_<N>.zip`` (the training state: the last observations, the schedules), and a
+checkpoint's replay buffer is a pickle (SB3's format), so resume only your own runs. Loading a finished run as
+a model folder to act (``atmotether evaluate``, ``ship``) unpickles nothing (:mod:`agents.controllers.sb3`).
 """
 
 from __future__ import annotations
@@ -41,7 +47,7 @@ import yaml
 from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from agents.config import TrainConfig
+from agents.config import ALGORITHMS, TrainConfig, algorithm_class
 from agents.controllers.model_folder import (
     CONFIG,
     INFO,
@@ -49,6 +55,7 @@ from agents.controllers.model_folder import (
     MODEL,
     NORMALIZATION,
     NormalizationStats,
+    write_manifest,
 )
 from agents.errors import MissingFileError, RunFolderError, RunLockedError
 from agents.files import atomic_write, write_text
@@ -136,11 +143,11 @@ def read_learning_curve(run: str | Path) -> dict[str, NDArray[np.float64]]:
     path = Path(run) / LEARNING_CURVE
     if not path.exists():
         raise MissingFileError(f"{run}: {LEARNING_CURVE} is missing")
-    with path.open() as fh:
-        rows = list(csv.DictReader(fh))
     try:
+        with path.open() as fh:
+            rows = list(csv.DictReader(fh))
         return {key: np.array([float(row[key]) for row in rows], dtype=np.float64) for key in CURVE_COLUMNS}
-    except (KeyError, TypeError, ValueError) as err:
+    except (KeyError, TypeError, ValueError, csv.Error) as err:  # UnicodeDecodeError is a ValueError
         raise RunFolderError(f"{path} is not a learning curve with the columns {CURVE_COLUMNS} ({err!r})") from None
 
 
@@ -165,9 +172,28 @@ def write_config(run: Path, cfg: TrainConfig) -> None:
 
 @contextmanager
 def locked(run: Path) -> Iterator[None]:
-    """Hold the run folder's lock (``fcntl.flock`` on ``.lock``) for the ``with`` block; another process
-    holding it is a :class:`RunLockedError`."""
+    """Hold the run folder's lock (``fcntl.flock`` on ``.lock``) for the ``with`` block.
+
+    Parameters
+    ----------
+    run
+        A run folder: one that holds ``run.json`` (or a ``.lock`` already), or an empty one that a new run is
+        about to fill.
+
+    Raises
+    ------
+    RunLockedError
+        If another process holds the lock.
+    RunFolderError
+        If ``run`` is not a folder, or holds files but no ``run.json``: it is not a run, and it is left as it was
+        (no ``.lock`` is made in it).
+    """
     path = run / LOCK
+    if not run.is_dir():
+        what = "is a file" if run.exists() else "does not exist"
+        raise RunFolderError(f"{run} is not a run folder: it {what}")
+    if not path.exists() and not (run / INFO).exists() and any(run.iterdir()):
+        raise RunFolderError(f"{run} is not a run folder: it holds no {INFO}")
     fh = path.open("a+")
     try:
         fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -191,6 +217,14 @@ def locked(run: Path) -> Iterator[None]:
 # Models: final, best, checkpoints
 
 
+def _algorithm_name(model: Any) -> str:
+    """The name (:data:`agents.config.ALGORITHMS`) of ``model``'s algorithm."""
+    for name in ALGORITHMS:
+        if type(model) is algorithm_class(name):
+            return name
+    raise TypeError(f"model = {type(model).__name__} is not a model of one of {ALGORITHMS}")
+
+
 def _save_model(model: Any, folder: Path, model_name: str, stats_name: str) -> None:
     atomic_write(folder / model_name, model.save)
     venv = model.get_env()
@@ -199,8 +233,10 @@ def _save_model(model: Any, folder: Path, model_name: str, stats_name: str) -> N
 
 
 def save_final(model: Any, run: Path) -> None:
-    """``model.zip`` and ``normalization.npz`` of the finished run."""
+    """``model.zip`` and ``normalization.npz`` of the finished run, then its ``manifest.json``
+    (:func:`agents.controllers.model_folder.write_manifest`: the run folder is now a model folder)."""
     _save_model(model, run, MODEL, NORMALIZATION)
+    write_manifest(run, _algorithm_name(model))
 
 
 def save_best(model: Any, run: Path, timesteps: int, mean_return: float) -> None:
@@ -210,12 +246,20 @@ def save_best(model: Any, run: Path, timesteps: int, mean_return: float) -> None
     write_text(folder / BEST_INFO, json.dumps({"timesteps": int(timesteps), "mean_return": float(mean_return)}))
 
 
+def _read_json(path: Path, key: str) -> Any:
+    """``key`` of the JSON object in ``path``; a file that is not one is a :class:`RunFolderError` naming it."""
+    try:
+        return json.loads(path.read_text())[key]
+    except (ValueError, KeyError, TypeError) as err:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        raise RunFolderError(f"{path} is not a JSON object with {key!r} ({type(err).__name__}: {err})") from None
+
+
 def best_return(run: Path) -> float:
     """The mean evaluation return of the model in ``best/`` (``-inf`` if there is none)."""
     path = run / BEST / BEST_INFO
     if not path.exists():
         return -np.inf
-    return float(json.loads(path.read_text())["mean_return"])
+    return float(_read_json(path, "mean_return"))
 
 
 @dataclass(frozen=True)
@@ -244,7 +288,7 @@ class Checkpoint:
     @property
     def wall_s(self) -> float:
         """Training wall-clock seconds when it was written."""
-        return float(json.loads(self.marker.read_text())["wall_s"])
+        return float(_read_json(self.marker, "wall_s"))
 
 
 def save_checkpoint(model: Any, run: Path, wall_s: float) -> Checkpoint:

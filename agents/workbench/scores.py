@@ -25,6 +25,7 @@ import gymnasium as gym
 from agents.controllers.external import as_agent
 from agents.controllers.registry import AGENT_SPECS, BASELINE, REFERENCE, make_agent
 from agents.errors import UnknownNameError
+from agents.workbench.evaluation import EpisodeResult
 from agents.workbench.runner import chunks, run_labelled, summarize
 from agents.workbench.suites import suite_episodes
 from tether_env import ENV_ID
@@ -50,7 +51,7 @@ class SuiteResult:
     suite: str
     label: str
     metrics: dict[str, dict[str, Any]]
-    episodes: list[dict[str, Any]]
+    episodes: list[EpisodeResult]
 
     @property
     def normalized_score(self) -> float:
@@ -112,13 +113,13 @@ def evaluate_policy(
         raise ValueError(f"seed = {seed!r} must be an integer >= 0")
     agent = as_agent(policy, label)
     specs = suite_episodes(suite, seed, episodes, tether_length_km, thrust_law)
-    results: list[dict[str, Any]] = []
+    results: list[EpisodeResult] = []
     for chunk in chunks(specs):
         results += run_labelled(agent, label, chunk)
         for name in (REFERENCE, BASELINE):
             results += run_labelled(_build(name, chunk[0].env_kwargs), name, chunk)
     labels: Sequence[str] = (label, REFERENCE, BASELINE)
-    results.sort(key=lambda e: (labels.index(e["agent"]), e["episode"]))
+    results.sort(key=lambda e: (labels.index(e.agent), e.episode))
     return SuiteResult(suite, label, summarize(results, [suite], labels)[suite], results)
 
 

@@ -485,14 +485,14 @@ def plot_seeds(report: Mapping[str, Any], path: Path) -> None:
 def write_seeds(report: Mapping[str, Any], out: Path, command: str = "") -> dict[str, Any]:
     """Write ``seeds.json``, ``seeds.md``, ``seeds.png`` and ``episodes.csv`` into the folder ``out`` (which must
     exist); the report as written to JSON (without the episodes and the learning curves' arrays)."""
-    from agents.workbench.report import EPISODE_COLUMNS
+    from agents.workbench.evaluation import EPISODE_COLUMNS
     from tether_env.provenance import git_commit, package_versions
 
     plot_seeds(report, out / "seeds.png")
     with (out / "episodes.csv").open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=EPISODE_COLUMNS, extrasaction="ignore")
         writer.writeheader()
-        writer.writerows(report["episodes"])
+        writer.writerows(e.row() for e in report["episodes"])
     saved = {key: value for key, value in report.items() if key not in ("episodes", "learning_curves")}
     saved.update(command=command, git_commit=git_commit(), versions=package_versions())
     (out / "seeds.json").write_text(json.dumps(saved, indent=1))

@@ -1,4 +1,4 @@
-"""Shipping a trained run as the package's model: choose among seeds, check, and replace atomically.
+"""Shipping a trained run as the package's model: choose among seeds, check, compare, and replace atomically.
 
 :func:`choose_run` picks, among runs of one config (the same config stem and algorithm: the seeds of
 ``configs/ppo_residual.yaml``), the one whose last evaluations during training score highest
@@ -6,31 +6,44 @@
 from the evaluation suites, so choosing by them does not tune on the numbers that get reported), and
 :func:`ship` copies its model folder (:mod:`agents.workbench.runs`) to ``agents/models/<name>``
 (:func:`shipped_folder`), where ``name`` is one of the registry's trained agents (:data:`SHIPPABLE`): by default the
-runs'
-config stem (:func:`ship_name`), so that ``ppo_residual`` and ``ppo``, both PPO, ship side by side. The run
-goes first to a staging folder beside the target, which is loaded as the agent it will be (a residual policy
-on its LQR) and run on AtmoTether-v0 (:func:`check_model`); only if that works does the staging folder take
-the old one's place. The final model is shipped, not the best checkpoint.
+runs' config stem (:func:`ship_name`), so that ``ppo_residual`` and ``ppo``, both PPO, ship side by side.
+
+The run must be a model folder that is what its manifest says
+(:func:`agents.controllers.model_folder.read_model_folder`). It goes first to a staging folder beside the
+target, gets its manifest written there (:func:`agents.controllers.model_folder.write_manifest`), and is loaded
+as the agent it will be (a residual policy on its LQR) and run on AtmoTether-v0 (:func:`check_model`). A model
+already shipped there is replaced only when asked (``force``), and then only after the two are evaluated on the
+same episodes of the nominal suite (:func:`compare_models`: their mean returns and the paired difference with
+its 95% interval, for the one who ships to read); only then does the staging folder take the old one's place.
+The final model is shipped, not the best checkpoint.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from agents.controllers.model_folder import copy_model_folder, read_info, read_model_folder
+from agents.controllers.model_folder import copy_model_folder, read_info, read_model_folder, write_manifest
 from agents.controllers.registry import AGENT_SPECS, AgentKind
-from agents.errors import UserError
+from agents.errors import UserError, one_line
 from agents.workbench.runs import learning_curve_returns
 from tether_env import ENV_ID
 
 #: The names a model can be shipped as: the registered agents of the trained kinds.
 SHIPPABLE = tuple(spec.name for spec in AGENT_SPECS.values() if spec.shippable)
+#: The suite and master seed of the comparison with the model a new one replaces.
+COMPARE_SUITE = "nominal"
+COMPARE_SEED = 0
+#: Paired episodes of that comparison by default (``atmotether ship --compare-episodes``).
+COMPARE_EPISODES = 8
 
 
 def validation_score(run: Path, last: int) -> float:
@@ -70,20 +83,118 @@ def check_model(folder: Path, algorithm: str, steps: int) -> None:
         raise UserError(f"the model does not load or act: {reason}") from None
 
 
-def ship(run: Path, target: Path, steps: int) -> None:
-    """Copy the model folder ``run`` to ``target`` through a checked staging folder."""
+@dataclass(frozen=True)
+class Comparison:
+    """A new model against the one it replaces, on the same episodes.
+
+    Attributes
+    ----------
+    source
+        The run the new model comes from.
+    shipped
+        The model folder of the one it replaces.
+    suite, seed, n_episodes
+        The episodes: ``n_episodes`` of ``suite`` for master ``seed``, the same for both.
+    new_mean, shipped_mean
+        Mean returns (NaN when the shipped model does not load: see ``reason``).
+    difference, ci95
+        Mean paired return difference (new - shipped) and its 95% t-interval.
+    reason
+        Why there is no comparison (the shipped model does not load), or "".
+    """
+
+    source: Path
+    shipped: Path
+    suite: str
+    seed: int
+    n_episodes: int
+    new_mean: float = math.nan
+    shipped_mean: float = math.nan
+    difference: float = math.nan
+    ci95: tuple[float, float] = (math.nan, math.nan)
+    reason: str = ""
+
+    def lines(self) -> list[str]:
+        """The comparison as the command line prints it."""
+        if self.reason:
+            return [f"no comparison with the model in {self.shipped}: {self.reason}"]
+        lo, hi = self.ci95
+        return [
+            f"new {self.source} against the model it replaces in {self.shipped}, paired on {self.n_episodes} "
+            f"episodes of the {self.suite} suite (seed {self.seed}):",
+            f"  mean return: new {self.new_mean:.1f}, shipped {self.shipped_mean:.1f}",
+            f"  paired difference new - shipped: {self.difference:+.1f} (95% CI [{lo:+.1f}, {hi:+.1f}])",
+        ]
+
+
+def compare_models(
+    new: Path, shipped: Path, source: Path, episodes: int = COMPARE_EPISODES, seed: int = COMPARE_SEED
+) -> Comparison:
+    """Evaluate the model folders ``new`` (the model of the run ``source``, as staged) and ``shipped`` on the same
+    ``episodes`` episodes of :data:`COMPARE_SUITE` (:func:`agents.workbench.runner.plan_evaluation` without the
+    anchors). A ``shipped`` folder that does not load gives a :class:`Comparison` whose ``reason`` says why."""
+    from agents.controllers.registry import make_agent
+    from agents.workbench.evaluation import paired_difference
+    from agents.workbench.runner import plan_evaluation, run_evaluation
+
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 2:
+        raise UserError(f"compare_episodes = {episodes!r} must be an integer >= 2 (a paired interval needs two)")
+    base = Comparison(source, shipped, COMPARE_SUITE, seed, episodes)
+    env = gym.make(ENV_ID)
+    try:
+        make_agent(f"shipped={shipped}", env)
+    except UserError as err:
+        return replace(base, reason=f"it does not load ({one_line(err)})")
+    finally:
+        env.close()
+    played: dict[str, list[Any]] = {}
+    means: dict[str, float] = {}
+    for label, folder in (("new", new), ("shipped", shipped)):  # one plan each: the same episodes, one agent's
+        plan = plan_evaluation([f"{label}={folder}"], [COMPARE_SUITE], seed, episodes, anchors=False)
+        result = run_evaluation(plan, progress=False)
+        played[label], means[label] = list(result.episodes), result.results[COMPARE_SUITE][label]["mean_return"]
+    paired = paired_difference(played["new"], played["shipped"])
+    return replace(
+        base,
+        new_mean=float(means["new"]),
+        shipped_mean=float(means["shipped"]),
+        difference=float(paired["mean"]),
+        ci95=(float(paired["ci95"][0]), float(paired["ci95"][1])),
+    )
+
+
+def ship(
+    run: Path, target: Path, steps: int, force: bool = False, compare_episodes: int = COMPARE_EPISODES
+) -> Comparison | None:
+    """Copy the model folder ``run`` to ``target`` through a checked staging folder.
+
+    :param run: the run (a model folder that is what its manifest says).
+    :param target: where it is shipped (:func:`shipped_folder`).
+    :param steps: steps the staged model runs on AtmoTether-v0 (:func:`check_model`).
+    :param force: replace a model already shipped in ``target``; without it that is a :class:`UserError`.
+    :param compare_episodes: paired episodes of the comparison with the model replaced (>= 2).
+    :return: the comparison with the model replaced, or None when ``target`` held none.
+    """
     folder = read_model_folder(run)
+    if target.exists() and not force:
+        raise UserError(
+            f"{target} holds a shipped model already: give --force to replace it (it is then compared with "
+            f"{run} on {compare_episodes} paired episodes of the {COMPARE_SUITE} suite first)"
+        )
     staging = target.with_name(f".{target.name}.staging")
     previous = target.with_name(f".{target.name}.previous")
     for stale in (staging, previous):
         shutil.rmtree(stale, ignore_errors=True)
+    comparison = None
     try:
         copy_model_folder(folder, staging)
+        write_manifest(staging, folder.algorithm)
         try:
             check_model(staging, folder.algorithm, steps)
         except UserError as err:
             raise UserError(f"{run}: {err}; nothing shipped") from None
         if target.exists():
+            comparison = compare_models(staging, target, Path(run), compare_episodes)
             os.replace(target, previous)
         try:
             os.replace(staging, target)
@@ -94,6 +205,7 @@ def ship(run: Path, target: Path, steps: int) -> None:
     finally:
         shutil.rmtree(staging, ignore_errors=True)
         shutil.rmtree(previous, ignore_errors=True)
+    return comparison
 
 
 def choose_run(runs: Sequence[Path], last: int = 10) -> tuple[Path, str, dict[Path, float]]:

@@ -12,9 +12,14 @@ benchmark).
 * Evaluations every ``eval_freq`` steps (on the grid ``k * (eval_freq // n_envs) * n_envs``, kept across
   resumes) and one at the end if the last step is not on the grid, so every run has a learning curve.
 * Checkpoints every ``checkpoint_freq`` steps, at the start of a rollout (the policy then has learned from
-  every step counted), at the end, and on Ctrl-C.
+  every step counted), at the end, and on Ctrl-C or SIGTERM (a scheduler's stop, ``kill``: the command line
+  turns it into Ctrl-C, :func:`agents.cli.common.run_cli`). While a checkpoint is written a further Ctrl-C or
+  SIGTERM waits for it to be complete.
 * A resume extends the run to a new budget if given one, keeps its settings, the best model unless a new
-  evaluation beats it, and the evaluation history up to the checkpoint it resumes from.
+  evaluation beats it, and the evaluation history up to the checkpoint it resumes from. A run stopped before
+  its first checkpoint (killed with SIGKILL, out of memory, a power cut: Ctrl-C and SIGTERM always checkpoint)
+  is restarted by a resume from step 0 with its own config, seed and settings, as it first started, so it
+  learns exactly what it would have.
 * The run folder is locked while training; a new run's folder is created only once the config, the
   arguments and the model have been checked, so a failed start leaves nothing behind.
 """
@@ -23,8 +28,11 @@ from __future__ import annotations
 
 import logging
 import shutil
+import signal
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -139,6 +147,35 @@ class _Evaluation(BaseCallback):
             self.on_evaluation(steps, mean)
 
 
+_HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextmanager
+def _signals_held() -> Iterator[None]:
+    """Hold Ctrl-C and SIGTERM for the ``with`` block (a checkpoint being written is completed first), then
+    deliver the first that came meanwhile to the handler it would have met (Ctrl-C's raises KeyboardInterrupt).
+
+    Only the main thread sets signal handlers: elsewhere the block runs with the signals as they are.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+
+    def hold(signum: int, frame: object) -> None:
+        caught.append(signum)
+
+    previous = {sig: signal.signal(sig, hold) for sig in _HELD_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
+        if caught:
+            log.warning("%s came while a checkpoint was written: it is complete", signal.Signals(caught[0]).name)
+            signal.raise_signal(caught[0])
+
+
 class _Checkpoints(BaseCallback):
     """A checkpoint when a rollout starts past the next multiple of ``every`` steps."""
 
@@ -151,8 +188,9 @@ class _Checkpoints(BaseCallback):
 
     def _on_rollout_start(self) -> None:
         if self.model.num_timesteps // self.every > self._saved:
-            runs.save_checkpoint(self.model, self.run, self.clock.elapsed())
             self._saved = self.model.num_timesteps // self.every
+            with _signals_held():
+                runs.save_checkpoint(self.model, self.run, self.clock.elapsed())
 
     def _on_step(self) -> bool:
         return True
@@ -170,7 +208,8 @@ def _learn(
     progress: bool,
     on_evaluation: Callable[[int, float], None] | None = None,
 ) -> Any:
-    """Learn ``steps`` more, evaluate at the end if needed, and save the model; Ctrl-C checkpoints and re-raises."""
+    """Learn ``steps`` more, evaluate at the end if needed, and save the model; Ctrl-C (and SIGTERM, which the
+    command line makes one) checkpoints and re-raises."""
     new = model.num_timesteps == 0
     evaluation = _Evaluation(
         run,
@@ -198,12 +237,14 @@ def _learn(
             evaluation.evaluate()
     except KeyboardInterrupt:
         log.warning("interrupted: saving a checkpoint at %d timesteps", model.num_timesteps)
-        runs.save_checkpoint(model, run, clock.elapsed())
-        record()
+        with _signals_held():
+            runs.save_checkpoint(model, run, clock.elapsed())
+            record()
         raise
-    runs.save_checkpoint(model, run, clock.elapsed())
-    runs.save_final(model, run)
-    record()
+    with _signals_held():
+        runs.save_checkpoint(model, run, clock.elapsed())
+        runs.save_final(model, run)
+        record()
     log.info("trained %s to %d timesteps in %s", cfg.algorithm, model.num_timesteps, run)
     return model
 
@@ -229,6 +270,28 @@ def build_model(cfg: TrainConfig, venv: VecEnv, seed: int, tensorboard_log: str 
     if cfg.residual_scale is not None:
         zero_initial_correction(model)  # the untrained residual policy is the LQR agent exactly
     return model
+
+
+def _new_model(cfg: TrainConfig, run: Path, seed: int) -> tuple[Any, VecEnv]:
+    """An untrained model of ``cfg`` on fresh training environments seeded with ``seed``, logging into ``run``'s
+    TensorBoard folder, and its evaluation environment: the same calls in the same order for a new run and a
+    restarted one, so that both learn the same."""
+    torch.set_num_threads(TORCH_THREADS)
+    venv = make_env(cfg, cfg.n_envs, seed, training=True)
+    eval_env = make_env(cfg, EVAL_ENVS, seed + EVAL_SEED_OFFSET, training=False)
+    return build_model(cfg, venv, seed, str(run / runs.TENSORBOARD)), eval_env
+
+
+def _log_budget(cfg: TrainConfig, done: int, steps: int) -> None:
+    log.info(
+        "training %s from %d to %d timesteps: %d whole rollouts of %s, the nearest to n_timesteps = %d",
+        cfg.algorithm,
+        done,
+        done + steps,
+        steps // cfg.rollout_steps,
+        cfg.rollout_text,
+        cfg.n_timesteps,
+    )
 
 
 def start_run(
@@ -261,17 +324,21 @@ def start_run(
     except ValueError as err:
         raise ConfigError(str(err)) from None
     if run.exists():
+        if run.is_dir() and restartable(run):
+            raise errors.RunFolderError(
+                f"{run} exists, stopped before its first checkpoint: restart it with --resume {run} (from step 0, "
+                "with its own config and seed), or choose another --out or --seed"
+            )
         raise errors.RunFolderError(f"{run} exists: continue it with --resume {run}, or choose another --out or --seed")
-    torch.set_num_threads(TORCH_THREADS)
-    venv = make_env(cfg, cfg.n_envs, seed, training=True)
-    eval_env = make_env(cfg, EVAL_ENVS, seed + EVAL_SEED_OFFSET, training=False)
-    model = build_model(cfg, venv, seed, str(run / runs.TENSORBOARD))
+    model, eval_env = _new_model(cfg, run, seed)
     try:
         run.mkdir(parents=True)  # only now: everything above has been checked
     except FileExistsError:
         raise errors.RunFolderError(
             f"{run} was just created by another process; choose another --out or --seed"
         ) from None
+    except OSError as err:  # a file in the way (NotADirectoryError), no permission
+        raise errors.RunFolderError(f"{run} cannot be created: {err.strerror or err}") from None
     try:
         with runs.locked(run):
             runs.write_config(run, cfg)
@@ -287,6 +354,8 @@ def start_run(
                 **asdict(settings),
             }
             runs.write_info(run, info)
+            steps = cfg.timesteps_to_train(0)
+            _log_budget(cfg, 0, steps)
             return _learn(
                 model,
                 cfg,
@@ -295,7 +364,7 @@ def start_run(
                 eval_env,
                 runs.EvaluationHistory(),
                 _Clock(),
-                cfg.timesteps_to_train(0),
+                steps,
                 progress,
                 on_evaluation,
             )
@@ -305,6 +374,41 @@ def start_run(
         raise
 
 
+#: What a run writes while it trains, removed when a run stopped before its first checkpoint is restarted.
+_PARTIAL_OUTPUTS = (
+    runs.TENSORBOARD,
+    str(runs.EVALUATIONS.parent),
+    runs.BEST,
+    runs.CHECKPOINTS,
+    model_folder.LEARNING_CURVE,
+)
+
+
+def restartable(run: Path) -> bool:
+    """Whether the run folder ``run`` was stopped before its first checkpoint: it has its ``run.json`` but no
+    complete checkpoint, no unreadable one (a checkpoint that failed to load is kept for a person to look at)
+    and no final model (a finished run, or a model folder, is never restarted)."""
+    folder = run / runs.CHECKPOINTS
+    return (
+        (run / model_folder.INFO).is_file()
+        and not (run / model_folder.MODEL).exists()
+        and not runs.checkpoints(run)
+        and not any(folder.glob("checkpoint_*.json.unreadable"))
+    )
+
+
+def _read_run(run: Path) -> tuple[dict[str, Any], TrainConfig]:
+    """``run.json`` and the config of the run folder ``run``, each file named if it cannot be read."""
+    try:
+        info = model_folder.read_info(run)
+    except UnicodeDecodeError as err:
+        raise errors.RunFolderError(
+            f"{run / model_folder.INFO} is not UTF-8 text (byte 0x{err.object[err.start]:02x} at offset "
+            f"{err.start}): it is not a run's run.json"
+        ) from None
+    return info, model_folder.read_config(run, info["algorithm"])
+
+
 def resume_run(
     run: str | Path,
     n_timesteps: int | None = None,
@@ -312,21 +416,26 @@ def resume_run(
     progress: bool = True,
     **settings: int,
 ) -> Any:
-    """Continue the run in ``run`` from its newest checkpoint that loads.
+    """Continue the run in ``run`` from its newest checkpoint that loads; a run stopped before its first
+    checkpoint (:func:`restartable`) starts again from step 0 with its own config, seed and settings.
 
     :param run: the run folder.
-    :param n_timesteps: a new budget (total steps) to extend the run to; by default its own.
+    :param n_timesteps: a new budget (total steps) to extend the run to; by default its own. It must add at least
+        one rollout to the steps done (``--timesteps``).
     :param command: the command line, for ``run.json``.
     :param progress: show a progress bar.
     :param settings: fields of :class:`TrainSettings`; each must equal the run's own (a run keeps them).
     :return: the trained model.
     """
     run = Path(run)
-    if not run.is_dir():
+    if not run.exists():
         raise MissingFileError(f"run folder {run} does not exist")
+    if not run.is_dir():
+        raise errors.RunFolderError(f"{run} is a file, not a run folder")
+    if not (run / model_folder.INFO).is_file():  # checked before the lock: a folder that is not a run is left alone
+        raise MissingFileError(f"{run}: {model_folder.INFO} is missing: it is not a run folder of atmotether train")
     with runs.locked(run):
-        info = model_folder.read_info(run)
-        cfg = model_folder.read_config(run, info["algorithm"])
+        info, cfg = _read_run(run)
         saved = {key: info.get(key) for key in asdict(TrainSettings())}
         if None in saved.values():
             raise errors.RunFolderError(
@@ -343,6 +452,9 @@ def resume_run(
                 )
         if n_timesteps is not None:
             cfg = cfg.with_timesteps(n_timesteps)
+        if restartable(run):
+            cfg.check_budget(None if n_timesteps is None else f"--timesteps {n_timesteps}")
+            return _restart(run, cfg, info, own, command, progress)
         torch.set_num_threads(TORCH_THREADS)
         venv = make_env(cfg, cfg.n_envs, info["seed"], training=True, normalize=False)
         eval_env = make_env(cfg, EVAL_ENVS, info["seed"] + EVAL_SEED_OFFSET, training=False)
@@ -350,12 +462,20 @@ def resume_run(
         tb = str(run / runs.TENSORBOARD)
         model, ckpt = runs.load_checkpoint(run, cls, venv, cfg.normalize is not None, tensorboard_log=tb)
         steps = cfg.timesteps_to_train(ckpt.timesteps)
+        more = cfg.n_timesteps - ckpt.timesteps
+        if n_timesteps is not None and 0 < more < cfg.rollout_steps:
+            raise errors.RunFolderError(
+                f"--timesteps {n_timesteps} adds {more} steps to the {ckpt.timesteps} that {run} has trained, less "
+                f"than one rollout ({cfg.rollout_text}; training stops only at whole rollouts): give --timesteps "
+                f"{ckpt.timesteps + cfg.rollout_steps} or more"
+            )
         if steps == 0:
             raise errors.RunFolderError(
                 f"{run} has trained {ckpt.timesteps} steps of its n_timesteps = {cfg.n_timesteps}: nothing to "
-                f"resume; extend it with --timesteps N, N > {ckpt.timesteps}"
+                f"resume; extend it with --timesteps N, N >= {ckpt.timesteps + cfg.rollout_steps} (one more rollout)"
             )
-        log.info("resuming %s at %d timesteps, to %d", run, ckpt.timesteps, ckpt.timesteps + steps)
+        log.info("resuming %s at %d timesteps", run, ckpt.timesteps)
+        _log_budget(cfg, ckpt.timesteps, steps)
         history = runs.EvaluationHistory.load(run).until(ckpt.timesteps)
         history.save(run)
         runs.write_config(run, cfg)
@@ -365,3 +485,35 @@ def resume_run(
         )
         runs.write_info(run, info)
         return _learn(model, cfg, run, own, eval_env, history, _Clock(offset=ckpt.wall_s), steps, progress)
+
+
+def _restart(
+    run: Path, cfg: TrainConfig, info: dict[str, Any], settings: TrainSettings, command: str, progress: bool
+) -> Any:
+    """Train the locked run folder ``run``, stopped before its first checkpoint, again from step 0: what it wrote
+    so far is removed, its ``run.json`` keeps its history with this restart added."""
+    log.warning(
+        "%s was stopped before its first checkpoint (checkpoint_freq = %d): restarting it from step 0 with its "
+        "own config and seed %d",
+        run,
+        settings.checkpoint_freq,
+        info["seed"],
+    )
+    model, eval_env = _new_model(cfg, run, info["seed"])
+    for name in _PARTIAL_OUTPUTS:
+        path = run / name
+        if path.is_dir():
+            shutil.rmtree(path)
+        elif path.exists():
+            path.unlink()
+    runs.write_config(run, cfg)
+    for key in ("timesteps_done", "wall_s"):
+        info.pop(key, None)
+    info["n_timesteps"] = cfg.n_timesteps
+    info.setdefault("resumes", []).append(
+        {"command": command, "from_timesteps": 0, "restarted": "no checkpoint", "git_commit": git_commit()}
+    )
+    runs.write_info(run, info)
+    steps = cfg.timesteps_to_train(0)
+    _log_budget(cfg, 0, steps)
+    return _learn(model, cfg, run, settings, eval_env, runs.EvaluationHistory(), _Clock(), steps, progress)

@@ -15,7 +15,8 @@ if it does: every worker runs the same command). A trial:
   that the config written is exactly the one trained.
 * trains the config so changed for ``trial_timesteps`` steps with :func:`agents.workbench.training.start_run` (into a
   temporary run folder, deleted afterwards), every trial with the same training seed so that trials differ by
-  their hyperparameters only;
+  their hyperparameters only; in whole rollouts, the nearest to ``trial_timesteps`` and at least one, so a trial
+  whose sampled rollout is longer trains one whole rollout (:func:`check_trial_timesteps` says which);
 * reports each evaluation of the run (every ``trial_timesteps // evaluations`` steps) to Optuna and is pruned
   (``optuna.TrialPruned``) when the pruner says so (the k-th evaluation of every trial runs the same episodes,
   so the pruner compares like with like);
@@ -272,6 +273,74 @@ def trial_config(raw: Mapping[str, Any], algorithm: str, overrides: Mapping[str,
     changed = apply_overrides(raw, overrides)
     changed[ENV_ID]["n_timesteps"] = timesteps
     return parse_config(changed, algorithm)
+
+
+def trial_budgets(cfg: TrainConfig, trial_timesteps: int) -> dict[int, tuple[int, int]]:
+    """What a trial of ``cfg``'s study trains for ``trial_timesteps`` steps, by the ``n_steps`` it samples: its
+    rollout and the steps it trains (whole rollouts, the nearest to ``trial_timesteps``, at least one:
+    :meth:`agents.config.TrainConfig.timesteps_to_train`).
+
+    Parameters
+    ----------
+    cfg
+        The study's config.
+    trial_timesteps
+        The steps per trial asked for (``--trial-timesteps``).
+
+    Returns
+    -------
+    dict
+        ``{n_steps: (rollout, steps trained)}``: one entry per ``n_steps`` of the search space for PPO and
+        RecurrentPPO, one (keyed by the config's ``train_freq``) for SAC and TQC, whose rollout is not sampled.
+    """
+    if cfg.algorithm in _ON_POLICY:
+        per_env = {n: n * cfg.n_envs for n in _PPO_SPACE["n_steps"]}
+    else:
+        per_env = {cfg.rollout_steps // cfg.n_envs: cfg.rollout_steps}
+    return {
+        n: (rollout, max(1, math.floor(trial_timesteps / rollout + 0.5)) * rollout) for n, rollout in per_env.items()
+    }
+
+
+def check_trial_timesteps(cfg: TrainConfig, trial_timesteps: int) -> tuple[str, bool]:
+    """The line that says how many steps the trials of ``cfg`` train for ``--trial-timesteps trial_timesteps``;
+    a :class:`UserError` if that is less than every rollout a trial can sample (every trial would train more).
+
+    Parameters
+    ----------
+    cfg
+        The study's config.
+    trial_timesteps
+        ``--trial-timesteps``.
+
+    Returns
+    -------
+    tuple
+        The line to log: the range of steps trained and, when ``trial_timesteps`` is less than some rollouts,
+        which ``n_steps`` those are; and whether it is (those trials train more than asked).
+    """
+    budgets = trial_budgets(cfg, trial_timesteps)
+    name = "n_steps" if cfg.algorithm in _ON_POLICY else "train_freq"
+    smallest = min(budgets)
+    if budgets[smallest][0] > trial_timesteps:
+        rollout = budgets[smallest][0]
+        raise UserError(
+            f"--trial-timesteps {trial_timesteps} is less than the smallest rollout a trial can have ({name} "
+            f"{smallest} x n_envs {cfg.n_envs} = {rollout} steps; training stops only at whole rollouts, so every "
+            f"trial would train more): give at least {rollout}"
+        )
+    steps = sorted({trained for _, trained in budgets.values()})
+    line = (
+        f"a trial trains {steps[0]}" + (f" to {steps[-1]}" if len(steps) > 1 else "") + f" steps: whole rollouts of "
+        f"{name} x n_envs {cfg.n_envs}, the nearest to --trial-timesteps {trial_timesteps}"
+    )
+    over = [n for n, (rollout, _) in budgets.items() if rollout > trial_timesteps]
+    if over:
+        line += (
+            f"; it is less than one rollout for {name} {', '.join(map(str, over))}, whose trials train one whole "
+            f"rollout ({', '.join(str(budgets[n][1]) for n in over)} steps)"
+        )
+    return line, bool(over)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -594,7 +663,8 @@ def run_study(
 
     :param config_path: the zoo-format config whose hyperparameters are tuned (validated first).
     :param algorithm: its algorithm (:func:`agents.config.config_algorithm`).
-    :param trials: trials this worker runs (0: only write the best config).
+    :param trials: trials this worker runs (0: only write the best config of a study that exists; a study that
+        does not is a :class:`UserError`, and nothing is created).
     :param study_name: the study to create or join.
     :param settings: how trials train and are judged.
     :param storage: a database URL or a journal file; by default ``tune/<study>.log``.
@@ -609,7 +679,19 @@ def run_study(
 
     raw = read_yaml(config_path)
     parse_config(copy.deepcopy(raw), algorithm)  # the config itself must be valid
-    study = open_study(study_name, open_storage(storage, study_name), raw, algorithm, settings)
+    shown = _hide_password(storage) if storage is not None else str(Path("tune") / f"{study_name}.log")
+    if trials == 0 and "://" not in shown and not Path(shown).exists():  # nothing to read: create nothing
+        raise UserError(
+            f"--trials 0 writes the best config of an existing study, and there is no study {study_name}: the "
+            f"journal file {shown} does not exist (--storage, --study)"
+        )
+    opened = open_storage(storage, study_name)
+    if trials == 0 and study_name not in {summary.study_name for summary in opened.get_all_studies()}:
+        raise UserError(
+            f"--trials 0 writes the best config of an existing study, and {shown} holds no study {study_name} "
+            "(--storage, --study)"
+        )
+    study = open_study(study_name, opened, raw, algorithm, settings)
     torch.set_num_threads(1)
     with tqdm(
         total=trials, desc=f"study {study_name}", unit="trial", disable=None if progress and trials else True

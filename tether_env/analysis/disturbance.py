@@ -24,8 +24,7 @@ from numpy.typing import NDArray
 
 from tether_env.analysis.equilibrium import Equilibrium
 from tether_env.analysis.linearize import LinearModel, linear_rhs
-from tether_env.physics import core
-from tether_env.physics.model import pack_params
+from tether_env.physics.model import pack_params, with_bulge
 from tether_env.physics.state import LAMBDA, N_LINEAR_STATE, R
 
 # Any amplitude gives the same E (the response is linear in eps); a large one keeps rounding small.
@@ -36,11 +35,9 @@ def bulge_input(eq: Equilibrium) -> NDArray[np.float64]:
     """``E`` (7,), SI per unit bulge amplitude: the bulge adds ``E eps cos(phi - phi_b)`` to ``dx/dt`` at
     ``eq`` (with the thrust law of ``eq.model``)."""
     p = pack_params(eq.model)
-    with_bulge = p.copy()
-    with_bulge[core.P_BULGE_EPS] = _PROBE_AMPLITUDE
-    with_bulge[core.P_BULGE_PHI] = 0.0  # linear_rhs evaluates at phi = 0: psi = 0, cos psi = 1
+    bulged = with_bulge(p, _PROBE_AMPLITUDE, 0.0)  # linear_rhs evaluates at phi = 0: psi = 0, cos psi = 1
     x7 = eq.x[:N_LINEAR_STATE].copy()
-    return (linear_rhs(x7, eq.u, with_bulge) - linear_rhs(x7, eq.u, p)) / _PROBE_AMPLITUDE
+    return (linear_rhs(x7, eq.u, bulged) - linear_rhs(x7, eq.u, p)) / _PROBE_AMPLITUDE
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 An equilibrium holds every LVLH quantity constant while the frame turns at ``phidot``: the generalized
 accelerations vanish with ``Rdot_p = thetadot_t = thetadot_p = 0``. Two more conditions fix the family
-(MODELING.md): the orbiter is at altitude ``h_o`` (its true distance from the planet centre), and
+(docs/model.md): the orbiter is at altitude ``h_o`` (its true distance from the planet centre), and
 ``phidot`` is the circular rate at the radius of the system's centre of mass. The thrust ``(T_x, T_y)``
 closes the force balance. Unknowns: ``R_p, theta_t, theta_p, phidot, T_x, T_y``.
 

@@ -12,7 +12,7 @@ use continuous feedback inside an implicit integrator (LSODA by default; a two-o
 They stop at a slack tether, a flipped probe, a 40 km altitude error or a non-finite state and say which
 (:attr:`ClosedLoopRun.termination`): past a slack tether the model (a rigid rod) has no meaning and the
 solver would grind for minutes. Sampled at a practical control period the design is unstable; the
-environment's reference controller is designed for its own period (see ``agents.lqr``).
+environment's reference controller is designed for its own period (see ``agents.controllers.lqr``).
 """
 
 from __future__ import annotations
@@ -43,6 +43,17 @@ from tether_env.physics.state import (
     THETA_T,
     THETA_T_DOT,
     R,
+)
+from tether_env.physics.termination import (
+    ALTITUDE_ERROR,
+    FLIPPED_PROBE,
+    MAX_ALTITUDE_ERROR_M,
+    NON_FINITE,
+    REASONS,
+    SLACK_TETHER,
+    TERMINATION_REASONS,
+    altitude_margin,
+    attitude_margin,
 )
 
 PAPER_Q = (1e8, 1e-1, 10.0, 1.0, 1.0, 1.0, 1.0)
@@ -199,14 +210,6 @@ def design_two_time_scale(
     )
 
 
-#: Why a closed-loop run stopped early, the environment's names (:data:`tether_env.envs.kernels.REASONS`).
-TERMINATION_REASONS = ("non_finite", "altitude_error", "slack_tether", "flipped_probe")
-#: The altitude-error bound of the nonlinear runs, m: the environment's ``max_altitude_error_km`` default.
-MAX_ALTITUDE_ERROR_M = 40e3
-#: The probe attitude beyond which it has flipped, rad (as in the environment).
-MAX_PROBE_ATTITUDE_RAD = 0.5 * np.pi
-
-
 @dataclass(frozen=True)
 class ClosedLoopRun:
     """A closed-loop time history.
@@ -217,7 +220,9 @@ class ClosedLoopRun:
     x: (n, 8) states, SI (the linear run fills phi by integrating phidot).
     lam: (n,) lambda applied (saturated in the nonlinear run).
     altitude_error_m: (n,) probe altitude minus the equilibrium's.
-    termination: "" when the run reached its end, else why it stopped (one of :data:`TERMINATION_REASONS`):
+    termination: "" when the run reached its end, else why it stopped (one of
+        :data:`~tether_env.physics.termination.TERMINATION_REASONS`, the rules of
+        :mod:`tether_env.physics.termination`):
         "slack_tether" (tension <= 0), "flipped_probe" (|theta_p| > pi/2), "altitude_error" (|dh| beyond
         the bound) or "non_finite" (the state or its derivative left the finite numbers). The last sample
         is then the state where it stopped, at ``t[-1]``.
@@ -317,12 +322,14 @@ def simulate_nonlinear(
             non_finite_seen[0] = True
         return 1.0 if ok else -1.0
 
+    # The rules of tether_env.physics.termination, as continuous margins for the solver to locate.
     events = {
-        "non_finite": _terminal(finite),
-        "altitude_error": _terminal(lambda t, x: max_altitude_error_m - abs(x[R] - r_eq)),
-        "slack_tether": _terminal(tension),
-        "flipped_probe": _terminal(lambda t, x: MAX_PROBE_ATTITUDE_RAD - abs(x[THETA_P])),
+        REASONS[NON_FINITE]: _terminal(finite),
+        REASONS[ALTITUDE_ERROR]: _terminal(lambda t, x: float(altitude_margin(x, r_eq, max_altitude_error_m))),
+        REASONS[SLACK_TETHER]: _terminal(tension),
+        REASONS[FLIPPED_PROBE]: _terminal(lambda t, x: float(attitude_margin(x))),
     }
+    assert tuple(events) == TERMINATION_REASONS
     x0 = np.asarray(x0, dtype=np.float64)
     t_eval = np.linspace(0.0, duration_s, int(n_points))
     for name, event in events.items():  # already outside at the start: stop at once
@@ -342,7 +349,7 @@ def simulate_nonlinear(
     elif sol.status != 0:
         if not non_finite_seen[0]:
             raise RuntimeError(f"closed-loop integration failed: {sol.message}")
-        termination = "non_finite"
+        termination = REASONS[NON_FINITE]
     return _closed_loop_run(t, x, law, r_eq, termination)
 
 

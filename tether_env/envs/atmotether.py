@@ -65,12 +65,19 @@ fixed. All randomness comes from ``self.np_random``.
 
 ## Episode end
 
-Terminated (``info["termination"]`` names the reason): ``"altitude_error"`` when |dh| exceeds
+Terminated (``info["termination"]`` names the reason, "" while the episode runs; the rules are
+:mod:`tether_env.physics.termination`, shared with the analysis): ``"altitude_error"`` when |dh| exceeds
 ``max_altitude_error_km`` (40 km: the probe has left the band where the equilibrium's aerodynamics hold),
 ``"slack_tether"`` when the tension at the probe is zero or negative, ``"flipped_probe"`` when
 |theta_p| > 90 deg, ``"non_finite"`` if the state is no longer finite. Truncated at
 ``episode_duration_s``: by default 1500 s of recovery plus one orbital period ``2 pi / phidot_eq``
-(6609 s at 300 km), 8109 s or 16,218 steps in all.
+(6609 s at 300 km), 8109 s or 16,218 steps in all. The environment truncates itself there; the registered
+``max_episode_steps`` is that default count (``tether_env.DEFAULT_EPISODE_STEPS``), so the ``TimeLimit`` that
+``gym.make`` adds ends the default episode on the same step, with the same flags. An episode longer than
+16,218 steps (a tether shorter than 300 km: 16,235 at 250 km; a shorter ``control_period_s``; a longer
+``episode_duration_s``) needs ``gym.make(..., max_episode_steps=N)`` with its own count
+(``env.unwrapped.max_steps``), or -1 for no ``TimeLimit``; the vector environment takes ``max_episode_steps``
+the same way.
 
 Gymnasium's call order is enforced, wrapped or not: ``step`` before the first ``reset``, or after an
 episode has terminated or been truncated, raises ``gymnasium.error.ResetNeeded`` (so does ``render`` before
@@ -117,7 +124,10 @@ not converted):
 |                                 |         | {"r_cp": 4.0, "I_p": 420.0, "density_scale": 1.3}; not        |
 |                                 |         | bulge_amplitude, bulge_apex_longitude_rad (the keywords and   |
 |                                 |         | reset options of those names set them) or thrust_law (the     |
-|                                 |         | keyword): those raise ``ValueError`` saying so                |
+|                                 |         | keyword): those raise ``ValueError`` saying so; each within   |
+|                                 |         | its range (``PLANT_OVERRIDE_RANGES``: a factor of 2 of the    |
+|                                 |         | default for most; density_scale [0.25, 4]; l_t [250, 340] km) |
+|                                 |         | and, at reset, a start the model can integrate (finite)       |
 | density_scale_range             | None    | domain randomisation: each episode's density scale drawn      |
 |                                 |         | uniformly in [low, high], within [0.5, 1.5]                   |
 | bulge_amplitude_range           | None    | each episode's bulge eps drawn in [low, high], within [0, 0.9] |
@@ -140,7 +150,7 @@ evaluation's stress suite (density +/-30%, bulge 0-40%, r_cp and I_p +/-15%) and
 (untrimmed starts, thrust held) are in its distribution; reset options still override what is drawn.
 
 **Why the tether length is limited to [250, 340] km.** The reference controller is a linearised design
-(``agents.lqr``) and the range is where it is shown to hold: its success rate on the nominal suite over
+(``agents.controllers.lqr``) and the range is where it is shown to hold: its success rate on the nominal suite over
 whole orbits (``python -m scripts.evaluate --agents lqr --suite nominal --tether-length-km L``) is 86% at
 240 km, 93% at 250, 100% at 270 and 300, 99% at 320, 330 and 340, and 91% at 350. Shorter, the equilibrium
 at lambda_eq = 0.5 nears the altitude transition (at 180 and 210 km it lies past it, the plate almost
@@ -174,10 +184,13 @@ uses them to pair episodes across agents.
 | theta_p_rad           | rad  | probe attitude                                                     |
 | dynamic_pressure_Pa   | Pa   | dynamic pressure at the probe                                      |
 | bulge_amplitude       | -    | the episode's bulge eps                                            |
-| termination           | -    | only when terminated: the reason (see Episode end)                 |
+| termination           | -    | why the episode terminated (see Episode end) on its last step;     |
+|                       |      | "" on every other step and after a reset                           |
 
 The Gymnasium vector environment reports the same quantities as arrays (one builder for both,
-:meth:`AtmoTetherTask.info`); the SB3 VecEnv reports ``altitude_error_km`` and ``lambda_applied``.
+:meth:`AtmoTetherTask.info`), every key on every step, with all-true ``_key`` masks; the SB3 VecEnv reports
+``altitude_error_km``, ``lambda_applied`` and ``termination`` (and, as SB3 does, ``terminal_observation`` and
+``TimeLimit.truncated`` on the step an episode ends).
 
 ## Rendering
 
@@ -191,6 +204,7 @@ from __future__ import annotations
 import contextlib
 import math
 from collections import deque
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, fields
 from types import MappingProxyType
 from typing import Any, ClassVar
@@ -201,6 +215,7 @@ from gymnasium.error import ResetNeeded
 from numpy.typing import NDArray
 
 from tether_env.analysis.equilibrium import Equilibrium, EquilibriumError, equilibrium_at, trim_attitude
+from tether_env.analysis.timing import RECOVERY_S, default_episode_s, orbital_period_s
 from tether_env.envs import kernels
 from tether_env.envs.observation import (
     N_OBS,
@@ -215,13 +230,15 @@ from tether_env.envs.observation import (
 )
 from tether_env.envs.validation import check_options, check_seed, validated_action
 from tether_env.physics import core
-from tether_env.physics.model import pack_params, packed_point_positions, with_bulge
-from tether_env.physics.params import THRUST_LAWS, TetherModel, check_range
+from tether_env.physics.model import pack_params, packed_point_positions, with_bulge, with_thrust_law
+from tether_env.physics.params import BULGE_AMPLITUDE_RANGE, TetherModel, check_range
 from tether_env.physics.state import LAMBDA, N_STATE, THETA_P, THETA_P_DOT, THETA_T, R
+from tether_env.physics.thrust import ThrustLaw
 
 __all__ = [
     "N_OBS",
     "OBSERVATION_SCALE",
+    "PLANT_OVERRIDE_RANGES",
     "PREVIOUS_LAMBDA",
     "RECOVERY_S",
     "RENDER_HISTORY_STEPS",
@@ -231,7 +248,6 @@ __all__ = [
     "AtmoTetherEnv",
     "AtmoTetherTask",
     "EpisodeStart",
-    "orbit_period_s",
     "slew_limited",
     "state_deviation",
     "validated_action",
@@ -304,14 +320,14 @@ class AtmoTetherConfig:
                 raise ValueError(f"scenario = {self.scenario!r} fixes {clash}; do not pass them with it")
         check_range("tether_length_km", self.tether_length_km, *TETHER_LENGTH_RANGE_KM)
         check_range("lambda_eq", self.lambda_eq, -1.0, 1.0, low_open=True, high_open=True)
-        for name, high in (
-            ("bulge_amplitude", 0.9),
-            ("altitude_offset_km", 30.0),
-            ("attitude_perturbation_rad", 0.2),
-            ("pitch_rate_perturbation_rad_s", 0.5),
+        for name, (low, high) in (
+            ("bulge_amplitude", BULGE_AMPLITUDE_RANGE),
+            ("altitude_offset_km", (0.0, 30.0)),
+            ("attitude_perturbation_rad", (0.0, 0.2)),
+            ("pitch_rate_perturbation_rad_s", (0.0, 0.5)),
         ):
             if getattr(self, name) is not None:
-                check_range(name, getattr(self, name), 0.0, high)
+                check_range(name, getattr(self, name), low, high)
         if self.bulge_apex_longitude_rad is not None:
             check_range("bulge_apex_longitude_rad", self.bulge_apex_longitude_rad)
         check_range("control_period_s", self.control_period_s, 0.0, 5.0, low_open=True)
@@ -320,8 +336,8 @@ class AtmoTetherConfig:
         check_range("substeps", self.substeps, 1, 1000)
         if self.episode_duration_s is not None:
             check_range("episode_duration_s", self.episode_duration_s, self.control_period_s, 1e6, low_open=True)
-        if self.thrust_law is not None and (not isinstance(self.thrust_law, str) or self.thrust_law not in THRUST_LAWS):
-            raise ValueError(f"thrust_law = {self.thrust_law!r} is not one of {THRUST_LAWS} or None")
+        if self.thrust_law is not None:
+            ThrustLaw.parse(self.thrust_law, allowed=" or None")
         check_range("max_altitude_error_km", self.max_altitude_error_km, 0.0, 60.0, low_open=True)
         if self.action_rate_limit_per_s is not None:
             check_range("action_rate_limit_per_s", self.action_rate_limit_per_s, 0.0, low_open=True)
@@ -344,7 +360,7 @@ class AtmoTetherConfig:
                 raise ValueError(f"plant_overrides[{key!r}] and {name} both set {key}: pass one of them")
         for name in ("untrimmed_start_probability", "held_thrust_probability"):
             check_range(name, getattr(self, name), 0.0, 1.0)
-        if self.held_thrust_probability > 0 and self.resolved("thrust_law") == "held":
+        if self.held_thrust_probability > 0 and self.resolved("thrust_law") == ThrustLaw.HELD:
             raise ValueError(
                 f"held_thrust_probability = {self.held_thrust_probability!r} needs thrust_law = 'bulge_tracking' "
                 "(with the thrust always held there is nothing to draw)"
@@ -358,10 +374,29 @@ class AtmoTetherConfig:
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> AtmoTetherConfig:
+        """The configuration of the keywords ``kwargs``; an unknown one raises the ``TypeError`` of
+        :meth:`from_keywords`."""
+        return cls.from_keywords(kwargs, "AtmoTetherConfig.from_kwargs")
+
+    @classmethod
+    def from_keywords(
+        cls, kwargs: Mapping[str, Any], owner: str, extra: Collection[str] = ("render_mode",)
+    ) -> AtmoTetherConfig:
+        """The configuration of the keywords ``kwargs`` of ``owner`` (the callable they were passed to, e.g.
+        ``"AtmoTetherEnv.__init__"``).
+
+        An unknown keyword raises the ``TypeError`` Python itself would (``owner() got an unexpected keyword
+        argument 'name'``: wrappers such as torchrl's recognise it), followed by the keywords known to
+        ``owner``, the configuration's fields and ``extra`` (the ones ``owner`` takes itself).
+        """
         known = {f.name for f in fields(cls)}
-        unknown = sorted(set(kwargs) - known)
+        unknown = [key for key in kwargs if key not in known]
         if unknown:
-            raise TypeError(f"AtmoTether-v0 got unknown keyword(s) {unknown}; known: {sorted(known)}")
+            others = f" (and {unknown[1:]!r})" if len(unknown) > 1 else ""
+            raise TypeError(
+                f"{owner}() got an unexpected keyword argument {unknown[0]!r}{others}; AtmoTether-v0's keywords: "
+                f"{sorted(known | set(extra))}"
+            )
         return cls(**kwargs)
 
     def resolved(self, name: str) -> Any:
@@ -381,11 +416,11 @@ _DEFAULTS = MappingProxyType(
         "altitude_offset_km": 10.0,
         "attitude_perturbation_rad": 0.01,
         "pitch_rate_perturbation_rad_s": 0.01,
-        "thrust_law": "bulge_tracking",
+        "thrust_law": ThrustLaw.BULGE_TRACKING,
     }
 )
 _SCENARIO_DEFAULTS = MappingProxyType(
-    {"attitude_perturbation_rad": 0.0, "pitch_rate_perturbation_rad_s": 0.0, "thrust_law": "held"}
+    {"attitude_perturbation_rad": 0.0, "pitch_rate_perturbation_rad_s": 0.0, "thrust_law": ThrustLaw.HELD}
 )
 
 #: The domain-randomisation keywords and the bounds their ranges must lie in: the density scale (multiplies
@@ -393,7 +428,7 @@ _SCENARIO_DEFAULTS = MappingProxyType(
 RANDOMIZATION_LIMITS = MappingProxyType(
     {
         "density_scale_range": (0.5, 1.5),
-        "bulge_amplitude_range": (0.0, 0.9),
+        "bulge_amplitude_range": BULGE_AMPLITUDE_RANGE,
         "r_cp_scale_range": (0.5, 1.5),
         "I_p_scale_range": (0.5, 1.5),
     }
@@ -417,18 +452,49 @@ def _check_interval(name: str, value: Any, low: float, high: float) -> tuple[flo
     return float(pair[0]), float(pair[1])
 
 
-#: Time an episode allows for the recovery from its initial offset before the whole orbit it then holds:
-#: three times the 500 s the reference LQR needs to settle a +10 km offset.
-RECOVERY_S = 1500.0
+def _override_ranges() -> MappingProxyType[str, tuple[float, float]]:
+    """:data:`PLANT_OVERRIDE_RANGES` from the factors on the default model's values."""
+    nominal = TetherModel()
+    values = {f.name: getattr(group, f.name) for group in (nominal.mars, nominal.system) for f in fields(group)}
+    ranges = {key: (low * values[key], high * values[key]) for key, (low, high) in _OVERRIDE_FACTORS.items()}
+    ranges["l_t"] = (TETHER_LENGTH_RANGE_KM[0] * 1e3, TETHER_LENGTH_RANGE_KM[1] * 1e3)
+    ranges["density_scale"] = (0.25, 4.0)
+    return MappingProxyType(ranges)
 
 
-def orbit_period_s(equilibrium: Equilibrium) -> float:
-    """The equilibrium's orbital period ``2 pi / phidot``, s (the bulge's period as the probe sees it)."""
-    return 2.0 * math.pi / equilibrium.orbital_rate
+#: Factors on the default model's values (Tables 1 and 2) that bound each plant override: the planet's
+#: constants within a few per cent, the atmosphere within a factor of 2 (the scale height) to 10 (the
+#: reference density, which density_scale also sets), the bodies within a factor of 2.
+_OVERRIDE_FACTORS = MappingProxyType(
+    {
+        "mu": (0.95, 1.05),
+        "Omega_P": (0.0, 2.0),
+        "rho0": (0.1, 10.0),
+        "r_ref": (0.99, 1.01),
+        "H": (0.5, 2.0),
+        "m_o": (0.5, 2.0),
+        "eta": (0.5, 2.0),
+        "d": (0.5, 2.0),
+        "C_Dt": (0.0, 2.0),
+        "m_p": (0.5, 2.0),
+        "A_p": (0.5, 2.0),
+        "C_Dp": (0.5, 2.0),
+        "A_s": (0.0, 2.0),
+        "C_Ds": (0.0, 2.0),
+        "r_cp": (0.5, 2.0),
+        "I_p": (0.5, 2.0),
+    }
+)
+#: The allowed range of each numeric plant override, SI (``l_t`` that of ``tether_length_km``,
+#: ``density_scale`` [0.25, 4]); ``atmosphere`` and ``tether_drag`` take their usual values. A value outside
+#: raises ``ValueError`` naming the override, its value and its range, and so does a set of overrides whose
+#: episode would not start physically (see :meth:`AtmoTetherTask.start`).
+PLANT_OVERRIDE_RANGES = _override_ranges()
 
 
 def _check_overrides(overrides: Any, name: str) -> None:
-    """``ValueError`` unless ``overrides`` is a dict of model parameters that the plant can differ in."""
+    """``ValueError`` unless ``overrides`` is a dict of model parameters that the plant can differ in, each
+    within its :data:`PLANT_OVERRIDE_RANGES` range."""
     if not isinstance(overrides, dict):
         raise ValueError(f"{name} = {overrides!r} must be a dict of model parameters")
     for key in overrides:
@@ -440,6 +506,32 @@ def _check_overrides(overrides: Any, name: str) -> None:
                 f"use {_EPISODE_FIELDS[key]} instead"
             )
     TetherModel().replace(**overrides)  # raises naming an unknown key or a bad value
+    for key, value in overrides.items():
+        if key in PLANT_OVERRIDE_RANGES:
+            check_range(f"{name}[{key!r}]", value, *PLANT_OVERRIDE_RANGES[key])
+
+
+def _check_physical_start(
+    x: NDArray[np.float64], derivative: NDArray[np.float64], tension: float, q: float, overrides: dict[str, Any]
+) -> None:
+    """``ValueError`` naming the plant overrides unless the episode's first state is one the equations can
+    integrate: a finite state, derivative, tension and dynamic pressure. A finite start whose tether is slack
+    is an episode (it terminates at its first step, and the stress suite has a few such starts that no
+    controller can save); a non-finite one is a plant the model cannot represent."""
+    finite = bool(np.all(np.isfinite(x)) and np.all(np.isfinite(derivative)))
+    if finite and math.isfinite(q) and math.isfinite(tension):
+        return
+    shown = ", ".join(f"{key} = {value!r}" for key, value in overrides.items())
+    raise ValueError(
+        f"plant_overrides {{{shown}}} give no physical start: tension {tension:g} N, dynamic pressure {q:g} Pa "
+        f"and a state derivative {'finite' if finite else 'not finite'} (allowed: all finite); each override is "
+        "within its range (PLANT_OVERRIDE_RANGES) but together they make a plant the model cannot integrate"
+    )
+
+
+#: The termination reasons as an array, for a batch's codes (``_REASON_NAMES[codes]``).
+_REASON_NAMES = np.array(kernels.REASONS, dtype=object)
+_REASON_NAMES.flags.writeable = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -464,15 +556,16 @@ class AtmoTetherTask:
 
     def __init__(self, config: AtmoTetherConfig) -> None:
         self.config = config
-        self.thrust_law = config.resolved("thrust_law")
+        #: The orbiter's thrust law of the task (an episode may draw the held one instead, see start()).
+        self.thrust_law = ThrustLaw.parse(config.resolved("thrust_law"))
         self.model = TetherModel().replace(l_t=config.tether_length_km * 1e3, thrust_law=self.thrust_law)
         self.equilibrium: Equilibrium = equilibrium_at(self.model, config.lambda_eq)
         self.control_period_s = float(config.control_period_s)
         self.substeps = int(config.substeps)
         self.substep_s = self.control_period_s / self.substeps
-        self.orbit_period_s = orbit_period_s(self.equilibrium)
+        self.orbit_period_s = orbital_period_s(self.equilibrium)
         duration = config.episode_duration_s
-        self.episode_duration_s = RECOVERY_S + self.orbit_period_s if duration is None else float(duration)
+        self.episode_duration_s = default_episode_s(self.equilibrium) if duration is None else float(duration)
         self.max_steps = math.ceil(self.episode_duration_s / config.control_period_s - 1e-9)
         self.max_error_m = 1e3 * config.max_altitude_error_km
         self.x_eq = self.equilibrium.x.copy()
@@ -515,30 +608,31 @@ class AtmoTetherTask:
         amplitude = c.resolved("bulge_amplitude")
         overrides = dict(c.plant_overrides or {})
         untrimmed = False
-        thrust_tracks_bulge = self.thrust_law == "bulge_tracking"
+        thrust_law = self.thrust_law
         if c.randomized:
             # Drawn after everything above, so that the episodes of an unrandomised task stay as they were.
-            amplitude, untrimmed, thrust_tracks_bulge = self._draw_randomization(rng, amplitude, overrides)
+            amplitude, untrimmed, thrust_law = self._draw_randomization(rng, amplitude, overrides)
 
         if "altitude_offset_km" in options:
             offset = options["altitude_offset_km"]
             check_range("altitude_offset_km", offset, -30.0, 30.0)
         if "bulge_amplitude" in options:
             amplitude = options["bulge_amplitude"]
-            check_range("bulge_amplitude", amplitude, 0.0, 0.9)
+            check_range("bulge_amplitude", amplitude, *BULGE_AMPLITUDE_RANGE)
         if "bulge_apex_longitude_rad" in options:
             apex = options["bulge_apex_longitude_rad"]
             check_range("bulge_apex_longitude_rad", apex)
         if "plant_overrides" in options:
             _check_overrides(options["plant_overrides"], "options['plant_overrides']")
             overrides = {**overrides, **options["plant_overrides"]}
+        # The overrides the user asked for (the keyword's and the reset option's), not the randomisation's draws.
+        requested = {**(c.plant_overrides or {}), **options.get("plant_overrides", {})}
 
         # Only a start above the equilibrium can be untrimmed: below it, an untrimmed plate slackens the
         # tether within a second whatever the controller does.
         trim = not scenario and not (untrimmed and offset >= 0)
         plant = self._plant_params if not overrides else pack_params(self.model.replace(**overrides))
-        p = with_bulge(plant, float(amplitude), float(apex))
-        p[core.P_THRUST_TRACKS_BULGE] = 1.0 if thrust_tracks_bulge else 0.0
+        p = with_thrust_law(with_bulge(plant, float(amplitude), float(apex)), thrust_law)
         u = self.inputs(eq.lam)
         x = eq.x.copy()
         x[R] += 1e3 * float(offset)
@@ -553,17 +647,20 @@ class AtmoTetherTask:
         x[THETA_P] += d_tp
         x[THETA_P_DOT] += d_rate
         u[LAMBDA] = self.lam_eq
-        tension = float(core.derivatives(x, u, p, np.empty(N_STATE)))
+        derivative = np.empty(N_STATE)
+        tension = float(core.derivatives(x, u, p, derivative))
         obs = np.zeros(N_OBS, dtype=np.float32)
         kernels.observe(x, self.lam_eq, p, self.x_eq, OBSERVATION_SCALE, STATE_BOUND, obs)
         q = float(core.dynamic_pressure(x, p))
+        if requested:
+            _check_physical_start(x, derivative, tension, q, requested)
         return EpisodeStart(x, u, p, obs, tension, q, float(amplitude))
 
     def _draw_randomization(
         self, rng: np.random.Generator, amplitude: float, overrides: dict[str, float]
-    ) -> tuple[float, bool, bool]:
+    ) -> tuple[float, bool, ThrustLaw]:
         """The domain randomisation's draws for one episode: the bulge amplitude, whether the start is to be
-        untrimmed and whether the thrust tracks the bulge; the drawn plant fields go into ``overrides``."""
+        untrimmed and the thrust law; the drawn plant fields go into ``overrides``."""
         c, system = self.config, self.model.system
         if c.bulge_amplitude_range is not None:
             amplitude = rng.uniform(*c.bulge_amplitude_range)
@@ -574,10 +671,10 @@ class AtmoTetherTask:
         if c.I_p_scale_range is not None:
             overrides["I_p"] = float(system.I_p * rng.uniform(*c.I_p_scale_range))
         untrimmed = c.untrimmed_start_probability > 0 and rng.uniform() < c.untrimmed_start_probability
-        tracks = self.thrust_law == "bulge_tracking"
+        law = self.thrust_law
         if c.held_thrust_probability > 0 and rng.uniform() < c.held_thrust_probability:
-            tracks = False
-        return float(amplitude), bool(untrimmed), tracks
+            law = ThrustLaw.HELD
+        return float(amplitude), bool(untrimmed), law
 
     def altitude_error_km(self, x: NDArray[np.float64]) -> float | NDArray[np.float64]:
         """dh, km, for a state (8,) or states (N, 8)."""
@@ -591,10 +688,12 @@ class AtmoTetherTask:
         steps: int | NDArray,
         q: float | NDArray,
         bulge_amplitude: float | NDArray,
+        code: int | NDArray,
     ) -> dict[str, Any]:
         """The quantities of ``info`` (the module docstring's table) for one environment (``x`` (8,), the
-        rest scalars) or a batch (``x`` (N, 8), the rest (N,)); ``q`` is the dynamic pressure. The values are
-        new objects: later steps do not change them."""
+        rest scalars) or a batch (``x`` (N, 8), the rest (N,)); ``q`` is the dynamic pressure, ``code`` the
+        termination code of :mod:`tether_env.physics.termination` (``RUNNING`` after a reset). The same keys
+        every step; the values are new objects: later steps do not change them."""
         xt = x.T
         info = {
             "time_s": steps * self.control_period_s,
@@ -606,6 +705,7 @@ class AtmoTetherTask:
             "theta_p_rad": xt[THETA_P],
             "dynamic_pressure_Pa": q,
             "bulge_amplitude": bulge_amplitude,
+            "termination": _REASON_NAMES[code] if x.ndim > 1 else kernels.REASONS[code],
         }
         if x.ndim > 1:  # a batch: its columns are views of arrays that the next step changes
             return {key: np.array(value) for key, value in info.items()}
@@ -622,7 +722,7 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode = {render_mode!r} is not one of {self.metadata['render_modes']} or None")
         self.render_mode = render_mode
-        self.task = AtmoTetherTask(AtmoTetherConfig.from_kwargs(**kwargs))
+        self.task = AtmoTetherTask(AtmoTetherConfig.from_keywords(kwargs, "AtmoTetherEnv.__init__"))
         self.config = self.task.config
         self.model = self.task.model
         self.equilibrium = self.task.equilibrium
@@ -641,6 +741,7 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._tension = 0.0
         self._q = 0.0
         self._steps = 0
+        self._code = kernels.RUNNING
         #: Why ``step`` needs a ``reset`` first, or None while an episode runs.
         self._reset_needed: str | None = "reset() has not been called yet"
         self._history: deque[tuple[float, float]] = deque(maxlen=RENDER_HISTORY_STEPS)
@@ -658,6 +759,7 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._tension, self._q = start.tension_N, start.dynamic_pressure_Pa
         self._bulge_amplitude = start.bulge_amplitude
         self._steps = 0
+        self._code = kernels.RUNNING
         self._reset_needed = None
         info = self._info()
         self._history.clear()
@@ -688,12 +790,12 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._tension = float(tension)
         self._q = float(q)
         self._steps += 1
+        self._code = int(code)
         terminated = code != kernels.RUNNING
         truncated = not terminated and self._steps >= self.max_steps
         info = self._info()
         self._history.append((info["time_s"], info["altitude_error_km"]))
         if terminated:
-            info["termination"] = kernels.REASONS[code]
             self._reset_needed = f"the episode has terminated ({info['termination']})"
         elif truncated:
             self._reset_needed = f"the episode has been truncated at its time limit ({t.episode_duration_s:g} s)"
@@ -722,7 +824,9 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     # ------------------------------------------------------------------ internals
 
     def _info(self) -> dict[str, Any]:
-        return self.task.info(self._x, self._u[LAMBDA], self._tension, self._steps, self._q, self._bulge_amplitude)
+        return self.task.info(
+            self._x, self._u[LAMBDA], self._tension, self._steps, self._q, self._bulge_amplitude, self._code
+        )
 
     def _render_view(self) -> dict[str, Any]:
         info = self._info()

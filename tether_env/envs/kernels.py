@@ -1,6 +1,7 @@
 """The task's step in compiled form: integrate, observe, reward, terminate, for one environment or a batch.
 
-One function, :func:`step_single`, computes the observation, the reward and the termination test of
+One function, :func:`step_single`, computes the observation, the reward and the termination test
+(:func:`tether_env.physics.termination.termination_code`, shared with the analysis' closed-loop runs) of
 AtmoTether-v0 (the formulas are documented in :mod:`tether_env.envs.atmotether`, the observation's layout is
 :mod:`tether_env.envs.observation`); the single environment, the Gymnasium vector environment and the
 Stable-Baselines3 VecEnv all call it, so they cannot drift apart. The physics is
@@ -15,11 +16,33 @@ from numba import njit, prange
 
 from tether_env.envs.observation import COS_PSI, PREVIOUS_LAMBDA, SIN_PSI
 from tether_env.physics import core
-from tether_env.physics.state import LAMBDA, N_LINEAR_STATE, PHI, THETA_P, R
+from tether_env.physics.state import LAMBDA, N_LINEAR_STATE, PHI, R
+from tether_env.physics.termination import (
+    ALTITUDE_ERROR,
+    FLIPPED_PROBE,
+    NON_FINITE,
+    REASONS,
+    RUNNING,
+    SLACK_TETHER,
+    termination_code,
+)
 
-# Termination codes, named in REASONS.
-RUNNING, NON_FINITE, ALTITUDE_ERROR, SLACK_TETHER, FLIPPED_PROBE = range(5)
-REASONS = ("", "non_finite", "altitude_error", "slack_tether", "flipped_probe")
+# The termination codes and their names are those of tether_env.physics.termination (re-exported here).
+__all__ = [
+    "ALTITUDE_ERROR",
+    "ALTITUDE_SCALE_M",
+    "FLIPPED_PROBE",
+    "LAMBDA_COST",
+    "NON_FINITE",
+    "REASONS",
+    "RUNNING",
+    "SLACK_TETHER",
+    "observe",
+    "reward",
+    "step_batch",
+    "step_batch_serial",
+    "step_single",
+]
 
 ALTITUDE_SCALE_M = 1e3  # the reward's altitude scale
 LAMBDA_COST = 0.1  # the reward's weight on (lambda - lambda_eq)^2
@@ -40,22 +63,6 @@ def observe(x, lam, p, x_eq, obs_scale, state_bound, obs):
 
 
 @njit(cache=True)
-def _termination(x, tension, x_eq, max_error_m):
-    for i in range(x.shape[0]):
-        if not math.isfinite(x[i]):
-            return NON_FINITE
-    if not math.isfinite(tension):
-        return NON_FINITE
-    if abs(x[R] - x_eq[R]) > max_error_m:
-        return ALTITUDE_ERROR
-    if tension <= 0.0:
-        return SLACK_TETHER
-    if abs(x[THETA_P]) > 0.5 * math.pi:
-        return FLIPPED_PROBE
-    return RUNNING
-
-
-@njit(cache=True)
 def reward(x, lam, x_eq, lam_eq):
     """``exp(-(dh / 1 km)^2 / 2) - 0.1 (lambda - lambda_eq)^2``; the altitude term is 0 for a non-finite state."""
     dh = (x[R] - x_eq[R]) / ALTITUDE_SCALE_M
@@ -71,7 +78,7 @@ def step_single(x, u, p, dt, n_sub, work, x_eq, obs_scale, state_bound, lam_eq, 
     """
     tension = core.rk4_inplace(x, u, p, dt, n_sub, work)
     observe(x, u[LAMBDA], p, x_eq, obs_scale, state_bound, obs)
-    code = _termination(x, tension, x_eq, max_error_m)
+    code = termination_code(x, tension, x_eq[R], max_error_m)
     q = core.dynamic_pressure(x, p) if code != NON_FINITE else math.nan
     return tension, reward(x, u[LAMBDA], x_eq, lam_eq), code, q
 

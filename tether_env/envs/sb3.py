@@ -6,8 +6,9 @@ last observation goes into ``infos[i]["terminal_observation"]``, and ``infos[i][
 says whether the episode ended by the time limit, so that SB3 bootstraps its value there. Wrap it in
 ``VecMonitor`` for episode statistics and ``VecNormalize`` as usual.
 
-``infos[i]`` carries ``altitude_error_km`` and ``lambda_applied`` every step (more would cost a dict per
-environment per step); ``vec_env.batch`` exposes every array of the batch for diagnostics.
+``infos[i]`` carries ``altitude_error_km``, ``lambda_applied`` and ``termination`` (the reason an episode
+terminated, "" on every other step) every step (more would cost a dict per environment per step);
+``vec_env.batch`` exposes every array of the batch for diagnostics.
 
 The environments share one task, so SB3's per-environment calls work on views of single rows
 (:class:`SubEnvironment`): ``env_method("reset", indices=[0])`` resets environment 0 alone and returns its
@@ -93,7 +94,9 @@ class AtmoTetherSB3VecEnv(VecEnv):
     """
 
     def __init__(self, num_envs: int, **kwargs: Any) -> None:
-        self.task = AtmoTetherTask(AtmoTetherConfig.from_kwargs(**kwargs))
+        self.task = AtmoTetherTask(
+            AtmoTetherConfig.from_keywords(kwargs, "AtmoTetherSB3VecEnv.__init__", ("num_envs",))
+        )
         self.batch = TetherBatch(num_envs, self.task)
         self.render_mode = None
         self.envs = [SubEnvironment(self, i) for i in range(self.batch.num_envs)]
@@ -140,15 +143,17 @@ class AtmoTetherSB3VecEnv(VecEnv):
         rewards = b.rewards.astype(np.float32)
         errors = self.task.altitude_error_km(b.X)
         infos: list[dict[str, Any]] = [
-            {"altitude_error_km": float(errors[i]), "lambda_applied": float(b.U[i, LAMBDA])}
+            {
+                "altitude_error_km": float(errors[i]),
+                "lambda_applied": float(b.U[i, LAMBDA]),
+                "termination": kernels.REASONS[b.codes[i]],
+            }
             for i in range(self.num_envs)
         ]
         for i in np.flatnonzero(dones):
             info = infos[i]
             info["terminal_observation"] = b.obs[i].copy()
             info["TimeLimit.truncated"] = bool(truncated[i])
-            if terminated[i]:
-                info["termination"] = kernels.REASONS[b.codes[i]]
             b.reset_one(int(i))
         return b.obs.copy(), rewards, dones, infos
 

@@ -10,8 +10,9 @@ reset with seed ``s + i`` under the same actions.
 Autoreset is ``NEXT_STEP`` (Gymnasium's default): the step after a sub-environment ends resets it, returning
 its first observation with reward 0 and both flags false. Truncation at the time limit is counted inside.
 ``infos`` holds each quantity of the single environment's ``info`` as an array of N, with Gymnasium's
-``_key`` masks (the same builder, :meth:`~tether_env.envs.atmotether.AtmoTetherTask.info`); ``termination``
-is set where an episode terminated. ``step`` before the first ``reset`` raises
+``_key`` masks (the same builder, :meth:`~tether_env.envs.atmotether.AtmoTetherTask.info`): the same keys on
+every step, every mask all true; ``termination`` is the reason where an episode terminated and "" elsewhere
+(also on the step that autoresets a sub-environment). ``step`` before the first ``reset`` raises
 ``gymnasium.error.ResetNeeded``. ``reset(seed=...)`` takes an integer >= 0 (environment ``i`` gets
 ``seed + i``), a list of ``num_envs`` such integers or None entries, or None; anything else (a string, a
 bool, a float, a negative number) raises ``ValueError``, as do bad actions and options (see
@@ -72,6 +73,8 @@ class TetherBatch:
         self.bulge_amplitude = np.zeros(n)
         self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
         self._step = kernels.step_batch if n >= _PARALLEL_FROM else kernels.step_batch_serial
+        #: Steps after which an episode is truncated (the task's time limit unless a caller shortens it).
+        self.max_steps = task.max_steps
 
     def seed(self, seed: Any) -> None:
         """Reseed the per-environment generators (:func:`~tether_env.envs.validation.batch_seeds`): an int
@@ -124,11 +127,13 @@ class TetherBatch:
         return self.codes != kernels.RUNNING
 
     def truncated(self) -> NDArray[np.bool_]:
-        return ~self.terminated() & (self.steps >= self.task.max_steps)
+        return ~self.terminated() & (self.steps >= self.max_steps)
 
     def info_arrays(self) -> dict[str, NDArray]:
         """The single environment's ``info`` quantities, one array of N each (the task's one builder)."""
-        return self.task.info(self.X, self.U[:, LAMBDA], self.tension, self.steps, self.q, self.bulge_amplitude)
+        return self.task.info(
+            self.X, self.U[:, LAMBDA], self.tension, self.steps, self.q, self.bulge_amplitude, self.codes
+        )
 
     def validated_actions(self, actions: Any) -> NDArray[np.float64]:
         """The lambdas (N,) to apply for ``actions`` (N,) or (N, 1): saturated, slew-limited if the task is
@@ -148,17 +153,31 @@ class AtmoTetherVectorEnv(gym.vector.VectorEnv):
     """``num_envs`` AtmoTether-v0 environments in one process, stepped by one compiled call.
 
     Keywords are those of :class:`~tether_env.envs.atmotether.AtmoTetherEnv` (validated the same way), plus
-    ``num_envs``. Rendering is not offered by the batch; render a single environment instead.
+    ``num_envs`` and ``max_episode_steps``: an episode is truncated after at most that many steps, or at its
+    own time limit if that comes first, as ``gym.make``'s ``TimeLimit`` does for the single environment
+    (``gym.make_vec`` passes the registered one, :data:`tether_env.DEFAULT_EPISODE_STEPS`, unless given
+    another; None: the episode's own time limit alone). Rendering is not offered by the batch; render a single
+    environment instead.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self, num_envs: int = 1, render_mode: str | None = None, max_episode_steps: int | None = None, **kwargs: Any
+    ) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode = {render_mode!r}: the vector environment does not render")
         self.render_mode = None
-        self.task = AtmoTetherTask(AtmoTetherConfig.from_kwargs(**kwargs))
+        extra = ("max_episode_steps", "num_envs", "render_mode")
+        self.task = AtmoTetherTask(AtmoTetherConfig.from_keywords(kwargs, "AtmoTetherVectorEnv.__init__", extra))
         self.batch = TetherBatch(num_envs, self.task)
+        if max_episode_steps is not None:
+            if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer)):
+                raise ValueError(f"max_episode_steps = {max_episode_steps!r} must be an integer in [1, inf) or None")
+            check_range("max_episode_steps", max_episode_steps, 1)
+            self.batch.max_steps = min(self.batch.max_steps, int(max_episode_steps))
+        #: The most steps an episode runs (its own time limit, or max_episode_steps if that comes first).
+        self.max_episode_steps = self.batch.max_steps
         self.num_envs = self.batch.num_envs
         self.single_action_space = self.task.action_space
         self.single_observation_space = self.task.observation_space
@@ -197,9 +216,4 @@ class AtmoTetherVectorEnv(gym.vector.VectorEnv):
         truncated[restart] = False
         self._autoreset = terminated | truncated
         infos = _with_masks(b.info_arrays(), np.ones(self.num_envs, dtype=bool))
-        if terminated.any():
-            infos["termination"] = np.array(
-                [kernels.REASONS[c] if d else "" for c, d in zip(b.codes, terminated, strict=True)], dtype=object
-            )
-            infos["_termination"] = terminated.copy()
         return b.obs.copy(), rewards, terminated, truncated, infos

@@ -13,7 +13,7 @@ Kane's method gives ``M(q) qddot = f(q, qdot, u)``, the same equations as the pa
 Eq. 8-12 with the tension eliminated; the tension is recovered afterwards from the probe's Eq. 9.
 Every vector is expressed in the probe's LVLH frame (see :mod:`tether_env.physics.state`).
 
-Forces (paper Sec. II, with the readings of MODELING.md):
+Forces (paper Sec. II, with the readings of docs/model.md):
 
 * point-mass gravity (Eq. 1) on P, the two rod nodes and the orbiter;
 * sphere drag (Eq. 5) at P and the plate's Newtonian normal force (Eq. 6) at the c.p. C, both with the
@@ -51,8 +51,37 @@ from tether_env.physics.state import (
     THRUST_Y,
     R,
 )
+from tether_env.physics.thrust import BULGE_TRACKING_CODE
 
-# Packed parameter vector layout.
+#: Names of the scalar slots of the packed parameter vector, in order (:func:`tether_env.physics.model.pack_params`
+#: fills them): the symbols of :mod:`tether_env.physics.params`, then the model options as numbers
+#: (``exact_tether_drag`` 0 or 1, the bulge's ``eps`` and ``phi_b``, the thrust law's kernel code of
+#: :mod:`tether_env.physics.thrust`, the number of quadrature nodes).
+PARAM_NAMES = (
+    "mu",
+    "Omega_P",
+    "rho0",
+    "r_ref",
+    "H",
+    "m_o",
+    "eta",
+    "l_t",
+    "d",
+    "C_Dt",
+    "m_p",
+    "A_p",
+    "C_Dp",
+    "A_s",
+    "C_Ds",
+    "r_cp",
+    "I_p",
+    "exact_tether_drag",
+    "bulge_eps",
+    "bulge_phi",
+    "thrust_law",
+    "n_quad",
+)
+# Their indices (the unpacking fails at import if a name is added to one list and not the other).
 (
     P_MU,
     P_OMEGA_P,
@@ -74,18 +103,22 @@ from tether_env.physics.state import (
     P_EXACT_TETHER_DRAG,
     P_BULGE_EPS,
     P_BULGE_PHI,
-    P_THRUST_TRACKS_BULGE,
+    P_THRUST_LAW,
     P_N_QUAD,
-) = range(22)
-P_QUAD = 22  # then N_QUAD quadrature nodes (m from A) and N_QUAD weights (m)
+) = range(len(PARAM_NAMES))
+#: Where the quadrature follows the scalar slots: N_QUAD nodes (m from A), then N_QUAD weights (m).
+P_QUAD = len(PARAM_NAMES)
 
-# Material points, rows of the kinematics arrays.
-PT_P, PT_C, PT_A, PT_G1, PT_G2, PT_O = range(6)
-N_POINTS = 6
+#: Material points, rows of the kinematics arrays: the probe c.m., the plate c.p., the attachment point, the
+#: rod's two Gauss nodes and the orbiter.
+POINT_NAMES = ("P", "C", "A", "G1", "G2", "O")
+PT_P, PT_C, PT_A, PT_G1, PT_G2, PT_O = range(len(POINT_NAMES))
+N_POINTS = len(POINT_NAMES)
 
-# Generalized coordinates, columns of the partial-velocity matrices.
-Q_R, Q_PHI, Q_THETA_T, Q_THETA_P = range(4)
-N_DOF = 4
+#: Generalized coordinates, columns of the partial-velocity matrices.
+DOF_NAMES = ("R_p", "phi", "theta_t", "theta_p")
+Q_R, Q_PHI, Q_THETA_T, Q_THETA_P = range(len(DOF_NAMES))
+N_DOF = len(DOF_NAMES)
 
 _SERIES_TERMS = 30
 
@@ -106,19 +139,30 @@ def bulge_factor(phi, p):
 def thrust(x, u, p):
     """The orbiter's thrust ``(T_x, T_y)``, N, LVLH, for the commanded ``u`` (the thrust law of ``p``).
 
-    Held (the paper's case): ``u``'s components as they are. Bulge-tracking: the along-track component
+    The law is the kernel code at ``p[P_THRUST_LAW]`` (:mod:`tether_env.physics.thrust`). Held (the paper's
+    case): ``u``'s components as they are. Bulge-tracking: the along-track component
     scaled by the bulge factor at the probe's longitude, so that it follows the diurnal change of the drag
     that it balances at the equilibrium (the orbit-averaged thrust is unchanged; without a bulge the two
     laws are the same).
     """
-    t_y = u[THRUST_Y] * bulge_factor(x[PHI], p) if p[P_THRUST_TRACKS_BULGE] != 0.0 else u[THRUST_Y] + 0.0 * x[R]
+    if p[P_THRUST_LAW] == BULGE_TRACKING_CODE:
+        t_y = u[THRUST_Y] * bulge_factor(x[PHI], p)
+    else:
+        t_y = u[THRUST_Y] + 0.0 * x[R]
     return u[THRUST_X] + 0.0 * x[R], t_y
+
+
+@njit(cache=True)
+def altitude_decay(r, p):
+    """The exponential atmosphere's factor ``exp(-(r - r_ref) / H)`` at radius ``r`` (m): the density over
+    ``rho0`` without the bulge (the one place the scale height enters)."""
+    return np.exp(-(r - p[P_R_REF]) / p[P_H])
 
 
 @njit(cache=True)
 def density(r, phi, p):
     """Atmospheric density at radius ``r`` (m) and inertial longitude ``phi`` (rad), kg/m^3."""
-    return p[P_RHO0] * np.exp(-(r - p[P_R_REF]) / p[P_H]) * bulge_factor(phi, p)
+    return p[P_RHO0] * altitude_decay(r, p) * bulge_factor(phi, p)
 
 
 @njit(cache=True)
@@ -245,7 +289,7 @@ def _tether_drag(x, ct, st, ax, ay, vax, vay, p, bulge):
             nx = vx - along * ct
             ny = vy - along * st
             speed = np.sqrt(nx * nx + ny * ny)
-            rho = rho0 * np.exp(-(np.sqrt(rx * rx + ry * ry) - p[P_R_REF]) / p[P_H])
+            rho = rho0 * altitude_decay(np.sqrt(rx * rx + ry * ry), p)
             dfx = -k * rho * speed * nx * wq
             dfy = -k * rho * speed * ny * wq
             fx += dfx
@@ -255,7 +299,7 @@ def _tether_drag(x, ct, st, ax, ay, vax, vay, p, bulge):
     # Paper Eq. 2-4: wind = (phidot - Omega_P) z x r, density decaying from A as exp(-xi cos(theta_t)/H),
     # magnitude factor |v_c x b1| from the rod's centre.
     l_t = p[P_L_T]
-    rho_a = rho0 * np.exp(-(np.sqrt(ax * ax + ay * ay) - p[P_R_REF]) / p[P_H])
+    rho_a = rho0 * altitude_decay(np.sqrt(ax * ax + ay * ay), p)
     g0, g1, g2 = exponential_moments(l_t * ct / p[P_H])
     i0 = l_t * g0
     i1 = l_t * l_t * g1
@@ -402,7 +446,7 @@ def _kane(x, u, p):
     m_drag = 0.0 * Rp
     if p[P_RHO0] > 0.0:
         bulge = bulge_factor(x[PHI], p)
-        rho = p[P_RHO0] * np.exp(-(Rp - p[P_R_REF]) / p[P_H]) * bulge
+        rho = density(Rp, x[PHI], p)  # = rho0 * altitude_decay * bulge, the same operations in the same order
         vx, vy = probe_air_velocity(x, p)
         ks = 0.5 * p[P_C_DS] * p[P_A_S] * rho * np.sqrt(vx * vx + vy * vy)
         fpx -= ks * vx

@@ -15,8 +15,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
 from tether_env.physics import core
-from tether_env.physics.params import TetherModel, check_range
+from tether_env.physics.params import BULGE_AMPLITUDE_RANGE, TetherModel, check_range
 from tether_env.physics.state import LAMBDA, N_INPUT, N_STATE
+from tether_env.physics.thrust import ThrustLaw
 
 # Composite Gauss-Legendre for the exact tether drag: panels in units of H, so the nodes crowd where the
 # density (which falls by e every H/cos(theta_t)) still matters; the last panel runs to the orbiter.
@@ -69,19 +70,56 @@ def pack_params(model: TetherModel) -> NDArray[np.float64]:
     head[core.P_EXACT_TETHER_DRAG] = 1.0 if o.tether_drag == "exact" else 0.0
     head[core.P_BULGE_EPS] = o.bulge_amplitude
     head[core.P_BULGE_PHI] = o.bulge_apex_longitude_rad
-    head[core.P_THRUST_TRACKS_BULGE] = 1.0 if o.thrust_law == "bulge_tracking" else 0.0
+    head[core.P_THRUST_LAW] = ThrustLaw.parse(o.thrust_law).code
     head[core.P_N_QUAD] = nodes.size
     return np.concatenate([head, nodes, weights])
 
 
 def with_bulge(p: NDArray[np.float64], amplitude: float, apex_longitude_rad: float) -> NDArray[np.float64]:
-    """A copy of the packed vector ``p`` with the diurnal bulge set (cheaper than packing a new model)."""
-    check_range("bulge_amplitude", amplitude, 0.0, 1.0, high_open=True)
+    """A copy of the packed vector ``p`` with the diurnal bulge set (cheaper than packing a new model).
+
+    ``amplitude`` must lie in :data:`~tether_env.physics.params.BULGE_AMPLITUDE_RANGE`, ``apex_longitude_rad``
+    be finite (``ValueError`` naming them otherwise).
+    """
+    check_range("bulge_amplitude", amplitude, *BULGE_AMPLITUDE_RANGE)
     check_range("bulge_apex_longitude_rad", apex_longitude_rad)
     out = p.copy()
     out[core.P_BULGE_EPS] = amplitude
     out[core.P_BULGE_PHI] = apex_longitude_rad
     return out
+
+
+#: The density factors :func:`with_density_factor` accepts.
+DENSITY_FACTOR_RANGE = (0.0, 2.0)
+
+
+def with_density_factor(p: NDArray[np.float64], factor: float) -> NDArray[np.float64]:
+    """A copy of the packed vector ``p`` whose density at longitude ``phi = 0`` is ``factor`` times the mean
+    atmosphere's: a bulge of amplitude ``|factor - 1|`` with its apex (``factor >= 1``) or its trough at
+    ``phi = 0``, so that a bulge-tracking thrust follows the factor too. For the static questions of
+    :mod:`tether_env.reproduction.orbit` (a trim at a density factor); ``factor`` in the open range
+    :data:`DENSITY_FACTOR_RANGE` (``ValueError`` naming ``density_factor`` otherwise), which reaches past
+    the bulge amplitudes a simulated bulge may have (:data:`~tether_env.physics.params.BULGE_AMPLITUDE_RANGE`).
+    """
+    check_range("density_factor", factor, *DENSITY_FACTOR_RANGE, low_open=True, high_open=True)
+    out = p.copy()
+    out[core.P_BULGE_EPS] = abs(factor - 1.0)
+    out[core.P_BULGE_PHI] = 0.0 if factor >= 1.0 else np.pi
+    return out
+
+
+def with_thrust_law(p: NDArray[np.float64], law: ThrustLaw | str) -> NDArray[np.float64]:
+    """A copy of the packed vector ``p`` with the orbiter's thrust law set (a :class:`ThrustLaw` or its
+    keyword, "held" or "bulge_tracking"; ``ValueError`` naming ``thrust_law`` otherwise)."""
+    code = ThrustLaw.parse(law).code
+    out = p.copy()
+    out[core.P_THRUST_LAW] = code
+    return out
+
+
+def thrust_law_of(p: NDArray[np.float64]) -> ThrustLaw:
+    """The thrust law that the packed vector ``p`` applies."""
+    return ThrustLaw.from_code(float(p[core.P_THRUST_LAW]))
 
 
 def _as_state(x: ArrayLike, dtype: type = np.float64) -> NDArray:
@@ -154,7 +192,7 @@ def simulate_ivp(
     """Reference integration with ``scipy.integrate.solve_ivp``.
 
     ``control`` is a fixed input ``[lambda, T_x, T_y]`` or a function ``u(t, x)``; a function's lambda is
-    saturated at +/-1 by the caller (see :mod:`tether_env.analysis.closed_loop`). ``atol`` defaults to a
+    saturated at +/-1 by the caller (see :func:`tether_env.analysis.lqr.simulate_nonlinear`). ``atol`` defaults to a
     per-state tolerance scaled to the state's magnitude. Returns scipy's ``OdeResult``.
     """
     p = pack_params(model)

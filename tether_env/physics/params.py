@@ -17,10 +17,14 @@ from typing import Literal
 
 import numpy as np
 
+from tether_env.physics.thrust import ThrustLaw
+
 TetherDragModel = Literal["paper", "exact"]
 _TETHER_DRAG_MODELS = ("paper", "exact")
-ThrustLaw = Literal["held", "bulge_tracking"]
-THRUST_LAWS = ("held", "bulge_tracking")
+#: The diurnal bulge amplitude eps allowed everywhere (the model, the packed vector's setter, the
+#: environment's keyword, reset option and randomisation range), closed: beyond 0.9 the bulge's thin side
+#: keeps less than a tenth of the mean density, and no start there can be trimmed.
+BULGE_AMPLITUDE_RANGE = (0.0, 0.9)
 #: numpy dtype kinds of real numbers: signed and unsigned integers, floating (not bool, complex, str, object).
 REAL_DTYPE_KINDS = "iuf"
 
@@ -149,12 +153,13 @@ class ModelOptions:
     |---------------------------|----------------------------------------------------------------|----------------|
     | atmosphere                | aerodynamic forces on (False: vacuum, for invariant checks)    | bool           |
     | tether_drag               | "paper": Eq. 2-4 approximation; "exact": normal-drag quadrature | paper, exact   |
-    | bulge_amplitude           | diurnal bulge eps in rho * (1 + eps cos(phi - phi_b))          | [0, 1)         |
+    | bulge_amplitude           | diurnal bulge eps in rho * (1 + eps cos(phi - phi_b))          | [0, 0.9]       |
     | bulge_apex_longitude_rad  | phi_b, inertial longitude of the bulge apex                    | finite         |
     | density_scale             | multiplies rho0 (model mismatch studies)                       | (0, 100]       |
     | thrust_law                | "held": the input thrust as it is (the paper's case);          | held,          |
     |                           | "bulge_tracking": its along-track part times the bulge factor  | bulge_tracking |
-    |                           | 1 + eps cos(phi - phi_b) at the probe's longitude              |                |
+    |                           | 1 + eps cos(phi - phi_b) at the probe's longitude; stored as   |                |
+    |                           | a :class:`~tether_env.physics.thrust.ThrustLaw` (a str)        |                |
 
     Why ``bulge_tracking``: at the equilibrium the along-track thrust balances the drag, which the bulge
     changes by +/- eps over each orbit. With the thrust held, lambda alone must absorb that imbalance, and
@@ -168,16 +173,15 @@ class ModelOptions:
     bulge_amplitude: float = 0.0
     bulge_apex_longitude_rad: float = 0.0
     density_scale: float = 1.0
-    thrust_law: ThrustLaw = "held"
+    thrust_law: ThrustLaw = ThrustLaw.HELD
 
     def __post_init__(self) -> None:
-        if self.thrust_law not in THRUST_LAWS:
-            raise ValueError(f"thrust_law = {self.thrust_law!r} is not one of {THRUST_LAWS}")
+        object.__setattr__(self, "thrust_law", ThrustLaw.parse(self.thrust_law))
         if not isinstance(self.atmosphere, bool):
             raise ValueError(f"atmosphere = {self.atmosphere!r} must be True or False")
         if self.tether_drag not in _TETHER_DRAG_MODELS:
             raise ValueError(f"tether_drag = {self.tether_drag!r} is not one of {_TETHER_DRAG_MODELS}")
-        check_range("bulge_amplitude", self.bulge_amplitude, 0.0, 1.0, high_open=True)
+        check_range("bulge_amplitude", self.bulge_amplitude, *BULGE_AMPLITUDE_RANGE)
         check_range("bulge_apex_longitude_rad", self.bulge_apex_longitude_rad)
         check_range("density_scale", self.density_scale, 0.0, 100.0, low_open=True)
 

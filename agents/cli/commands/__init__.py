@@ -7,7 +7,7 @@ the command line, recorded in what it writes. The modules import only what their
 
 | command   | library                                                         |
 |-----------|-----------------------------------------------------------------|
-| reproduce | :mod:`tether_env.analysis.report` (the paper's numbers and figures) |
+| reproduce | :mod:`tether_env.reproduction.report` (the paper's numbers and figures) |
 | evaluate  | :mod:`agents.workbench.runner`, :mod:`agents.workbench.report` (paired evaluation)   |
 | train     | :mod:`agents.workbench.training` (a run folder, :mod:`agents.workbench.runs`)        |
 | tune      | :mod:`agents.workbench.tuning` (an Optuna study of a config's hyperparameters) |

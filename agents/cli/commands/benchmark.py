@@ -18,6 +18,7 @@ import logging
 from pathlib import Path
 from typing import Any
 
+from agents.cli.common import check_file_path
 from agents.errors import UserError
 
 
@@ -33,14 +34,18 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     from tether_env.benchmark import benchmark_table, run_benchmark
 
     path: Path | None = args.json
-    if path is not None and (path.is_dir() or (path.exists() and not args.overwrite)):
-        what = "is a folder" if path.is_dir() else "exists: give --overwrite to replace it"
-        raise UserError(f"--json {path} {what}")
+    if path is not None:  # checked before the minutes of measuring, not after
+        check_file_path("--json", path)
+        if path.exists() and not args.overwrite:
+            raise UserError(f"--json {path} exists: give --overwrite to replace it")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     results = run_benchmark(args.quick)
     print("\n" + benchmark_table(results))
     if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(results, indent=1))
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(results, indent=1))
+        except OSError as err:
+            raise UserError(f"--json {path} cannot be written: {err.strerror or err}") from None
         print(f"\nwritten to {path}")
     return results

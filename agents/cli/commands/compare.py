@@ -27,7 +27,14 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from agents.cli.common import add_output_arguments, check_at_least, prepare_output_folder, split_list
+from agents.cli.common import (
+    add_output_arguments,
+    check_agent_folders,
+    check_at_least,
+    check_folder_path,
+    prepare_output_folder,
+    split_list,
+)
 from agents.errors import UserError
 
 
@@ -39,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="comma-separated: ppo, sac, tqc, ppo_residual, sac_residual or LABEL=MODEL_DIR "
         "(default: those of the five that are shipped in agents/models)",
     )
-    parser.add_argument("--lqr-episodes", type=int, default=100, help="episodes for the LQR's reference line")
+    parser.add_argument("--lqr-episodes", type=int, default=100, help="episodes for the LQR's reference line, >= 1")
 
 
 def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
@@ -57,6 +64,8 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     else:
         names = split_list("--agents", args.agents)
     check_at_least("--lqr-episodes", args.lqr_episodes, 1)
+    check_folder_path("--out", args.out)
+    check_agent_folders("--agents", names)
     try:
         check_policies(names)
     except ValueError as err:

@@ -21,7 +21,17 @@ import os
 from pathlib import Path
 from typing import Any
 
-from agents.cli.common import add_output_arguments, check_at_least, check_seed, prepare_output_folder, split_list
+from agents.cli.common import (
+    WORKERS_PER_CORE,
+    add_output_arguments,
+    check_agent_folders,
+    check_at_least,
+    check_seed,
+    check_workers,
+    max_workers,
+    prepare_output_folder,
+    split_list,
+)
 from agents.controllers.registry import AGENT_SPECS
 from agents.errors import UserError
 from agents.workbench.suites import ALL, SUITE_SPECS
@@ -46,11 +56,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         ).replace("%", "%%"),
     )
     add_output_arguments(parser, Path("eval"), "the results")
-    parser.add_argument("--seed", type=int, default=0, help="master seed of the suites' episodes, >= 0 (default 0)")
-    parser.add_argument("--episodes", type=int, default=None, help="episodes per random suite (default 100)")
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: the cores)")
+    parser.add_argument("--seed", type=int, default=0, help="master seed of the suites' episodes, >= 0")
     parser.add_argument(
-        "--tether-length-km", type=float, default=None, help="tether length of the random suites (default 300)"
+        "--episodes", type=int, default=None, help="episodes per random suite, >= 1 (default: the suite's own, 100)"
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        help=f"processes, from 1 to {max_workers()} ({WORKERS_PER_CORE} x the cores) (default: {os.cpu_count() or 1}, "
+        "the cores)",
+    )
+    parser.add_argument(
+        "--tether-length-km", type=float, default=None, help="tether length of the random suites (default: 300)"
     )
     parser.add_argument(
         "--thrust-law",
@@ -68,8 +86,9 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
 
     agents = split_list("--agents", args.agents)
     check_seed("--seed", args.seed)
-    check_at_least("--workers", args.workers, 1)
+    check_workers("--workers", args.workers)
     check_at_least("--episodes", args.episodes, 1)
+    check_agent_folders("--agents", agents)
     try:  # fail fast, before any worker starts, on a bad environment keyword or an agent that cannot be built
         plan = plan_evaluation(
             agents,

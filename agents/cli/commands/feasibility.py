@@ -18,18 +18,33 @@ import time
 from pathlib import Path
 from typing import Any
 
-from agents.cli.common import add_output_arguments, check_at_least, check_seed, prepare_output_folder
+from agents.cli.common import (
+    WORKERS_PER_CORE,
+    add_output_arguments,
+    check_at_least,
+    check_seed,
+    check_workers,
+    max_workers,
+    prepare_output_folder,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags of ``feasibility``."""
     add_output_arguments(parser, Path("feasibility"), "the study")
-    parser.add_argument("--thrust-law", default="held", choices=["held", "bulge_tracking"])
-    parser.add_argument("--seed", type=int, default=0, help="master seed of the orbit suite, >= 0 (default 0)")
-    parser.add_argument("--cases", type=int, default=4, help="lost episodes to optimise (default 4)")
-    parser.add_argument("--knots", type=int, default=16, help="knots of the correction (default 16)")
-    parser.add_argument("--max-evaluations", type=int, default=800, help="episodes per optimisation (default 800)")
-    parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    parser.add_argument(
+        "--thrust-law",
+        default="held",
+        choices=["held", "bulge_tracking"],
+        help="the orbiter's thrust: held (the paper's) or following the bulge",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="master seed of the orbit suite, >= 0")
+    parser.add_argument("--cases", type=int, default=4, help="lost episodes to optimise, >= 1")
+    parser.add_argument("--knots", type=int, default=16, help="knots of the correction, >= 2")
+    parser.add_argument("--max-evaluations", type=int, default=800, help="episodes per optimisation, >= 1")
+    parser.add_argument(
+        "--workers", type=int, default=2, help=f"processes, from 1 to {max_workers()} ({WORKERS_PER_CORE} x the cores)"
+    )
 
 
 def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
@@ -38,8 +53,9 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     from tether_env.provenance import git_commit, package_versions
 
     check_seed("--seed", args.seed)
-    for flag, value, low in (("--cases", args.cases, 1), ("--knots", args.knots, 2), ("--workers", args.workers, 1)):
+    for flag, value, low in (("--cases", args.cases, 1), ("--knots", args.knots, 2)):
         check_at_least(flag, value, low)
+    check_workers("--workers", args.workers)
     check_at_least("--max-evaluations", args.max_evaluations, 1)
     prepare_output_folder(args.out, args.overwrite)
     start = time.time()

@@ -30,7 +30,17 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from agents.cli.common import add_output_arguments, check_at_least, check_seed, prepare_output_folder
+from agents.cli.common import (
+    WORKERS_PER_CORE,
+    add_output_arguments,
+    check_at_least,
+    check_folder_path,
+    check_run_folder,
+    check_seed,
+    check_workers,
+    max_workers,
+    prepare_output_folder,
+)
 from agents.errors import UserError
 from agents.workbench.suites import SUITE_SPECS
 
@@ -39,21 +49,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags of ``seeds``."""
     parser.add_argument("runs", type=Path, nargs="+", help="finished run folders of `atmotether train`, any configs")
     add_output_arguments(parser, Path("seeds"), "the tables and the figure")
+    parser.add_argument("--suite", choices=list(SUITE_SPECS), default="nominal", help="the evaluation suite")
+    parser.add_argument("--episodes", type=int, help="episodes of the suite, >= 1 (default: the suite's own)")
+    parser.add_argument("--seed", type=int, default=0, help="the suite's master seed, an integer >= 0")
     parser.add_argument(
-        "--suite", choices=list(SUITE_SPECS), default="nominal", help="the evaluation suite (default nominal)"
+        "--workers",
+        type=int,
+        default=2,
+        help=f"processes for the episodes, from 1 to {max_workers()} ({WORKERS_PER_CORE} x the cores)",
     )
-    parser.add_argument("--episodes", type=int, help="episodes of the suite (default: the suite's own)")
-    parser.add_argument("--seed", type=int, default=0, help="the suite's master seed, an integer >= 0 (default 0)")
-    parser.add_argument("--workers", type=int, default=2, help="processes for the episodes (default 2)")
     parser.add_argument(
-        "--last", type=int, default=10, help="training-time evaluations averaged to choose the seed to ship (10)"
+        "--last", type=int, default=10, help="training-time evaluations averaged to choose the seed to ship, >= 1"
     )
     parser.add_argument(
         "--lqr-episodes",
         type=int,
         default=64,
-        help="episodes of the LQR on each config's training distribution, for the figure's line "
-        "(default 64; 0: the suite's LQR mean instead)",
+        help="episodes of the LQR on each config's training distribution, for the figure's line, >= 0 "
+        "(0: the suite's LQR mean instead)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -64,9 +77,12 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
 
     check_at_least("--episodes", args.episodes, 1)
     check_seed("--seed", args.seed)
-    check_at_least("--workers", args.workers, 1)
+    check_workers("--workers", args.workers)
     check_at_least("--last", args.last, 1)
     check_at_least("--lqr-episodes", args.lqr_episodes, 0)
+    check_folder_path("--out", args.out)
+    for path in args.runs:
+        check_run_folder("runs", path)
     runs = read_seed_runs(args.runs, args.last)
     if args.out.resolve() in {run.path.resolve() for run in runs}:
         raise UserError(f"--out {args.out} is one of the run folders: choose another folder")

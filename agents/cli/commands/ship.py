@@ -12,11 +12,14 @@ whose last ``--last`` evaluations during training score highest on average: thos
 training distribution on seeds of their own, never from the evaluation suites, so choosing by them does not
 tune on the numbers that get reported.
 
-Before anything in ``agents/models`` is replaced, the chosen run is copied to a staging folder beside it,
-loaded from there as the agent it will be and run on AtmoTether-v0 for ``--check-steps`` steps; only if that
-works does the staging folder take the old one's place. A run folder that is incomplete or whose model does
-not load or act is an error (one line, exit status 2), and ``agents/models`` is left as it was
-(:mod:`agents.workbench.shipping`).
+Before anything in ``agents/models`` is replaced, the chosen run is copied to a staging folder beside it, its
+``manifest.json`` written there (what the folder is: the algorithm, the config's hash, each file's SHA-256), and
+it is loaded from there as the agent it will be and run on AtmoTether-v0 for ``--check-steps`` steps. A model
+already shipped as ``NAME`` is replaced only with ``--force``, and then the two are first evaluated on the same
+``--compare-episodes`` episodes of the nominal suite and their mean returns and paired difference (new minus
+shipped, with its 95% interval) printed. Only then does the staging folder take the old one's place. A run
+folder that is incomplete, not what its manifest says, or whose model does not load or act is an error (one
+line, exit status 2), and ``agents/models`` is left as it was (:mod:`agents.workbench.shipping`).
 """
 
 from __future__ import annotations
@@ -33,6 +36,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--last", type=int, default=10, help="evaluations averaged to choose among several runs")
     parser.add_argument("--check-steps", type=int, default=20, help="steps the chosen model runs before shipping")
     parser.add_argument(
+        "--force", action="store_true", help="replace a model already shipped as NAME (after comparing the two)"
+    )
+    parser.add_argument(
+        "--compare-episodes",
+        type=int,
+        default=8,
+        help="paired episodes of the nominal suite on which a replacement is compared with the model it replaces",
+    )
+    parser.add_argument(
         "--as",
         dest="name",
         metavar="NAME",
@@ -47,6 +59,7 @@ def run(args: argparse.Namespace, command: str = "") -> Path:
 
     check_at_least("--last", args.last, 1)
     check_at_least("--check-steps", args.check_steps, 1)
+    check_at_least("--compare-episodes", args.compare_episodes, 2)
     if args.name is not None and args.name not in SHIPPABLE:
         raise UserError(
             f"--as {args.name!r} is not an agent a model can be shipped as: choose one of {', '.join(SHIPPABLE)}"
@@ -56,6 +69,8 @@ def run(args: argparse.Namespace, command: str = "") -> Path:
     for folder, score in scores.items():
         print(f"{folder}: mean of the last {args.last} evaluations {score:.1f}")
     target = shipped_folder(name)
-    ship(chosen, target, args.check_steps)
-    print(f"shipped {chosen} to {target}")
+    comparison = ship(chosen, target, args.check_steps, args.force, args.compare_episodes)
+    if comparison is not None:
+        print("\n".join(comparison.lines()))
+    print(f"{'replaced' if comparison is not None else 'shipped'} {target} with {chosen}")
     return target

@@ -1,10 +1,11 @@
-"""The text of the paper's reproduction (:mod:`tether_env.analysis.report`): ``report.md``."""
+"""The text of the paper's reproduction (:mod:`tether_env.reproduction.report`): ``report.md``."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from tether_env.physics.thrust import THRUST_LAWS
 from tether_env.provenance import short_commit
 
 
@@ -16,8 +17,9 @@ def relative_difference(ours: float, paper: float | str) -> float | None:
 
 
 def report_markdown(report: Mapping[str, Any], rows: Sequence[tuple[str, float | str, float]]) -> str:
-    """``report.md``: the paper's numbers beside ours (``rows``, :func:`tether_env.analysis.report.comparison_rows`),
-    the notes, the whole-orbit section and the list of figures, from ``report`` (``report.json``'s content)."""
+    """``report.md``: the paper's numbers beside ours (``rows``,
+    :func:`tether_env.reproduction.report.comparison_rows`), the notes, the whole-orbit section and the list of
+    figures, from ``report`` (``report.json``'s content)."""
     meta = report["meta"]
     lines = [
         "# Reproduction of Biswell & Puig-Suari (1999)",
@@ -53,7 +55,7 @@ def _notes(report: Mapping[str, Any]) -> list[str]:
     lines = [
         *_heading("## Notes"),
         f"- Calibration: r_cp = {cal['r_cp_m']:.4f} m, I_p = {cal['I_p_kg_m2']:.2f} kg m^2 fit the plate mode "
-        "to 6.86e-4 +/- 2.22j exactly; every other number follows from the readings of MODELING.md.",
+        "to 6.86e-4 +/- 2.22j exactly; every other number follows from the readings of docs/model.md.",
         f"- Controllability (PBH on the balanced normalised system): {ctrb['controllable_points']} of "
         f"{ctrb['points']} equilibria controllable with all inputs and with each input alone; smallest margin "
         f"{ctrb['min_margin']:.2e} (threshold 1e-10).",
@@ -199,7 +201,7 @@ def orbit_markdown(orbit: Mapping[str, Any]) -> list[str]:
         if round(100 * f) % 5:
             continue
         cells = []
-        for law in ("held", "bulge_tracking"):
+        for law in THRUST_LAWS:
             t = trim[law][i]
             cells += (
                 ["none", "-", "-"]

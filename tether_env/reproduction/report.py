@@ -4,9 +4,9 @@
 
 * ``report.json``: every computed number (keys documented in the README; the ``orbit`` section below);
 * ``report.md``: the paper's published numbers beside ours, with relative differences, and the whole-orbit
-  section (:mod:`tether_env.analysis.report_text`);
+  section (:mod:`tether_env.reproduction.text`);
 * ``fig03_equilibria.png`` ... ``fig11_lqr_bulge.png``: the content of the paper's Fig. 3 to 11
-  (:mod:`tether_env.analysis.report_figures`);
+  (:mod:`tether_env.reproduction.figures`);
 * ``fig12_orbit_phases.png``: the paper's continuous LQR over two orbits at every apex phase of the bulge, for
   the thrust held (the paper's case) and following the bulge: the error after the recovery, and when a run
   was lost;
@@ -20,7 +20,7 @@
 whole-orbit sweep (default 8). The whole takes about 12 s on the project's 2-core machine (measured), of which
 the whole-orbit section takes about 7 s (32 two-orbit runs: 3 s).
 
-``report.json["orbit"]`` (:mod:`tether_env.analysis.orbit`; NaN written as null):
+``report.json["orbit"]`` (:mod:`tether_env.reproduction.orbit`; NaN written as null):
 
 * ``bulge_amplitude``, ``orbits``, ``orbital_period_s``, ``recovery_s``, ``hold_tolerance_km``,
   ``apex_phases_rad``, ``offsets_km``, ``sweep_wall_time_s``: the set-up;
@@ -69,22 +69,13 @@ from tether_env.analysis.lqr import (
     simulate_nonlinear,
 )
 from tether_env.analysis.modes import MODES, ModalAnalysis, controllability, modal_analysis
-from tether_env.analysis.orbit import (
-    HOLD_TOLERANCE_KM,
-    RECOVERY_S,
-    evenly_spaced_phases,
-    min_trim_residual,
-    orbit_plant,
-    orbit_run,
-    orbital_period_s,
-    phase_sweep,
-    run_diagnostics,
-    sweep_summary,
-    trim_fold,
-    trim_lambda_curve,
-    trim_sweep,
-)
-from tether_env.analysis.report_figures import (
+from tether_env.analysis.timing import RECOVERY_S, orbital_period_s
+from tether_env.physics.model import simulate_ivp
+from tether_env.physics.params import TetherModel
+from tether_env.physics.state import THETA_P, THETA_T, R
+from tether_env.physics.thrust import THRUST_LAWS, ThrustLaw
+from tether_env.provenance import git_commit, package_versions
+from tether_env.reproduction.figures import (
     fig_closed_loop,
     fig_equilibria,
     fig_loci,
@@ -92,11 +83,20 @@ from tether_env.analysis.report_figures import (
     fig_orbit_mechanism,
     fig_orbit_phases,
 )
-from tether_env.analysis.report_text import relative_difference, report_markdown
-from tether_env.physics.model import simulate_ivp
-from tether_env.physics.params import TetherModel
-from tether_env.physics.state import THETA_P, THETA_T, R
-from tether_env.provenance import git_commit, package_versions
+from tether_env.reproduction.orbit import (
+    HOLD_TOLERANCE_KM,
+    evenly_spaced_phases,
+    min_trim_residual,
+    orbit_plant,
+    orbit_run,
+    phase_sweep,
+    run_diagnostics,
+    sweep_summary,
+    trim_fold,
+    trim_lambda_curve,
+    trim_sweep,
+)
+from tether_env.reproduction.text import relative_difference, report_markdown
 
 log = logging.getLogger(__name__)
 
@@ -109,7 +109,7 @@ FIG4_DURATION_S = 1200.0
 MIN_ORBITS = 3.0  # the residual of Fig. 10/11 is taken over the last orbit, after the recovery
 MAX_ORBIT_PHASES = 64
 
-# Published numbers (MODELING.md), 300 km and lambda = 0.5.
+# Published numbers (the paper; docs/reproduction.md sets ours beside them), 300 km and lambda = 0.5.
 PAPER = MappingProxyType(
     {
         "altitude_km": 75.0,
@@ -227,7 +227,6 @@ def write_run_csv(path: Path, run: ClosedLoopRun, linear: ClosedLoopRun | None =
             w.writerow([f"{v:.9g}" for v in row])
 
 
-THRUST_LAWS = ("held", "bulge_tracking")
 ORBIT_RUN_ORBITS = 2.0
 ORBIT_OFFSETS_M = (0.0, 10e3)
 MECHANISM_PHASE_RAD = 0.5 * math.pi  # the failing held-thrust case shown in Fig. 13, from +10 km
@@ -264,13 +263,15 @@ def orbit_section(design: LQRDesign, n_phases: int, out: Path) -> tuple[dict[str
         for law, case in cases.items()
     }
     trims = {law: trim_sweep(eq, TRIM_FACTORS, law) for law in THRUST_LAWS}
-    fold = trim_fold(eq, "held")
+    fold = trim_fold(eq, ThrustLaw.HELD)
     lambdas = [round(-1.0 + 0.01 * i, 2) for i in range(201)]
-    curve = [c for c in trim_lambda_curve(eq, lambdas, "held") if c is not None]
+    curve = [c for c in trim_lambda_curve(eq, lambdas, ThrustLaw.HELD) if c is not None]
     beyond = [
-        min_trim_residual(eq, f, "held") for f in TRIM_RESIDUAL_FACTORS if fold is None or f > fold.density_factor
+        min_trim_residual(eq, f, ThrustLaw.HELD)
+        for f in TRIM_RESIDUAL_FACTORS
+        if fold is None or f > fold.density_factor
     ]
-    tracking_fold = trim_fold(eq, "bulge_tracking")
+    tracking_fold = trim_fold(eq, ThrustLaw.BULGE_TRACKING)
     f_star = fold.density_factor if fold is not None else math.inf
     above = math.acos(min(1.0, (f_star - 1.0) / BULGE)) / math.pi if math.isfinite(f_star) else 0.0
     figures = ["fig12_orbit_phases.png", "fig13_orbit_mechanism.png"]
@@ -294,8 +295,7 @@ def orbit_section(design: LQRDesign, n_phases: int, out: Path) -> tuple[dict[str
         },
         "trim": {
             "density_factors": list(TRIM_FACTORS),
-            "held": [t.as_dict() if t is not None else None for t in trims["held"]],
-            "bulge_tracking": [t.as_dict() if t is not None else None for t in trims["bulge_tracking"]],
+            **{law: [t.as_dict() if t is not None else None for t in trims[law]] for law in THRUST_LAWS},
             "held_fold": fold.as_dict() if fold is not None else None,
             "bulge_tracking_fold": tracking_fold.as_dict() if tracking_fold is not None else None,
             "held_branch_in_lambda": [c.as_dict() for c in curve],
@@ -422,7 +422,7 @@ def reproduce(
     check_options(orbits, orbit_phases)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    command = command or f"tether_env.analysis.report.reproduce({str(out)!r}, {orbits:g}, {orbit_phases})"
+    command = command or f"tether_env.reproduction.report.reproduce({str(out)!r}, {orbits:g}, {orbit_phases})"
     start = time.time()
     steps = tqdm(total=9, desc="reproduce", unit="step", disable=not progress)
 
@@ -457,7 +457,7 @@ def reproduce(
     lin4 = simulate_linear(lm, x0, FIG4_DURATION_S, None, len(t4))
     done("Fig. 4 open-loop runs")
 
-    period = 2.0 * math.pi / eq.orbital_rate
+    period = orbital_period_s(eq)
     duration = orbits * period
     x10 = eq.x.copy()
     x10[R] += 10e3
@@ -469,7 +469,7 @@ def reproduce(
     done("Fig. 10 and 11 closed-loop runs")
 
     orbit, orbit_figures = orbit_section(design, orbit_phases, out)
-    held, tracking = orbit["summary"]["held"], orbit["summary"]["bulge_tracking"]
+    held, tracking = orbit["summary"][ThrustLaw.HELD], orbit["summary"][ThrustLaw.BULGE_TRACKING]
     done(
         f"whole-orbit sweep: {held['hold']} of {held['runs']} hold with the thrust held, "
         f"{tracking['hold']} of {tracking['runs']} with it tracking the bulge"

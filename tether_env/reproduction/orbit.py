@@ -1,6 +1,6 @@
 """Through the whole orbit: the paper's LQR at every bulge phase, and the quasi-static trim under the bulge.
 
-The diurnal bulge ``rho (1 + eps cos(phi - phi_b))`` (MODELING.md) passes the probe once per orbit
+The diurnal bulge ``rho (1 + eps cos(phi - phi_b))`` (docs/model.md) passes the probe once per orbit
 (``2 pi / phidot_eq``, about 6,600 s at 300 km). The paper's Fig. 11 shows one apex phase ``phi_b``;
 :func:`phase_sweep` runs the paper's continuous design (:func:`paper_design`: ``design_lqr(linearize(
 equilibrium_at(model, 0.5)))``, unchanged) from every apex phase and initial altitude offset asked for, with
@@ -52,17 +52,17 @@ from tether_env.analysis.lqr import (
     design_lqr,
     simulate_nonlinear,
 )
+from tether_env.analysis.timing import RECOVERY_S, orbital_period_s
 from tether_env.physics import core
-from tether_env.physics.model import pack_params, with_bulge
-from tether_env.physics.params import THRUST_LAWS, TetherModel, ThrustLaw, check_range
+from tether_env.physics.model import DENSITY_FACTOR_RANGE, pack_params, with_density_factor
+from tether_env.physics.params import TetherModel, check_range
 from tether_env.physics.state import N_STATE, PHI, PHI_DOT, THETA_P, THETA_P_DOT, THETA_T, R
+from tether_env.physics.thrust import ThrustLaw
 
 #: The paper's controlled case (Sec. VII).
 PAPER_LAMBDA = 0.5
 #: The paper's bulge amplitude for Fig. 11.
 PAPER_BULGE = 0.25
-#: Time allowed for the +10 km recovery before the altitude error is judged, s.
-RECOVERY_S = 1500.0
 #: The paper's claim for Fig. 11: within +/-1 km, km.
 HOLD_TOLERANCE_KM = 1.0
 #: Names of the four trim residuals (generalized accelerations), in order.
@@ -84,11 +84,6 @@ def paper_design(model: TetherModel | None = None, lam: float = PAPER_LAMBDA) ->
     return design_lqr(linearize(equilibrium_at(TetherModel() if model is None else model, lam)))
 
 
-def orbital_period_s(eq: Equilibrium) -> float:
-    """``2 pi / phidot_eq``, s: the time between two passes of the bulge apex."""
-    return 2.0 * math.pi / eq.orbital_rate
-
-
 def evenly_spaced_phases(n: int) -> NDArray[np.float64]:
     """``n`` apex phases ``2 pi k / n``, k = 0 .. n-1, rad; shape (n,)."""
     check_range("n", n, 1, 4096)
@@ -102,10 +97,10 @@ def orbit_plant(
 ) -> TetherModel:
     """``model`` with the bulge of amplitude ``bulge_amplitude`` (-) at apex longitude ``apex_phase_rad``
     (rad) and the orbiter's ``thrust_law`` ("held" or "bulge_tracking")."""
-    if thrust_law not in THRUST_LAWS:
-        raise ValueError(f"thrust_law = {thrust_law!r} is not one of {THRUST_LAWS}")
     return model.replace(
-        thrust_law=thrust_law, bulge_amplitude=float(bulge_amplitude), bulge_apex_longitude_rad=float(apex_phase_rad)
+        thrust_law=ThrustLaw.parse(thrust_law),
+        bulge_amplitude=float(bulge_amplitude),
+        bulge_apex_longitude_rad=float(apex_phase_rad),
     )
 
 
@@ -168,7 +163,7 @@ def orbit_run(
     design: LQRDesign,
     apex_phase_rad: float,
     offset_m: float,
-    thrust_law: ThrustLaw = "held",
+    thrust_law: ThrustLaw = ThrustLaw.HELD,
     bulge_amplitude: float = PAPER_BULGE,
     orbits: float = 2.0,
     recovery_s: float = RECOVERY_S,
@@ -183,7 +178,7 @@ def orbit_run(
     apex_phase_rad: the apex's longitude ahead of the probe's start (any finite value), rad.
     offset_m: initial altitude offset, m, in [-30, 30] km (inside the 40 km termination bound).
     thrust_law: "held" (the paper's case) or "bulge_tracking".
-    bulge_amplitude: eps, in [0, 1).
+    bulge_amplitude: eps, in :data:`~tether_env.physics.params.BULGE_AMPLITUDE_RANGE`.
     orbits: length, in orbital periods ``2 pi / phidot_eq``, (0, 100].
     recovery_s: the error after the recovery is taken from this time on, s, in [0, the run's length).
     points_per_orbit: samples of the time history per orbit, [10, 1e6].
@@ -223,7 +218,7 @@ def phase_sweep(
     design: LQRDesign,
     phases_rad: Sequence[float],
     offsets_m: Sequence[float] = (0.0, 10e3),
-    thrust_law: ThrustLaw = "held",
+    thrust_law: ThrustLaw = ThrustLaw.HELD,
     bulge_amplitude: float = PAPER_BULGE,
     orbits: float = 2.0,
     recovery_s: float = RECOVERY_S,
@@ -418,8 +413,7 @@ class _TrimProblem:
     """
 
     def __init__(self, eq: Equilibrium, thrust_law: ThrustLaw) -> None:
-        if thrust_law not in THRUST_LAWS:
-            raise ValueError(f"thrust_law = {thrust_law!r} is not one of {THRUST_LAWS}")
+        thrust_law = ThrustLaw.parse(thrust_law)
         self.eq = eq
         self.thrust_law = thrust_law
         self.p_mean = pack_params(eq.model.replace(thrust_law=thrust_law, bulge_amplitude=0.0))
@@ -429,8 +423,7 @@ class _TrimProblem:
         self.qdd = np.empty(core.N_DOF)
 
     def packed(self, f: float) -> NDArray[np.float64]:
-        check_range("density_factor", f, 0.0, 2.0, low_open=True, high_open=True)
-        return with_bulge(self.p_mean, abs(f - 1.0), 0.0 if f >= 1.0 else math.pi)
+        return with_density_factor(self.p_mean, f)
 
     def z_eq(self) -> NDArray[np.float64]:
         return np.array([self.eq.x[THETA_T], self.eq.x[THETA_P], 0.0, self.eq.lam])
@@ -518,7 +511,7 @@ def _continue(
 
 
 def quasi_static_trim(
-    eq: Equilibrium, density_factor: float, thrust_law: ThrustLaw = "held", step: float = 0.005
+    eq: Equilibrium, density_factor: float, thrust_law: ThrustLaw = ThrustLaw.HELD, step: float = 0.005
 ) -> Trim:
     """The quasi-static trim (see :class:`Trim`) at density factor ``density_factor`` (-), continued from
     the equilibrium ``eq`` (f = 1) in steps of at most ``step``.
@@ -529,7 +522,7 @@ def quasi_static_trim(
     EquilibriumError: the branch from f = 1 is lost before ``density_factor`` (the message names f, where
         the branch ends, and whether it folds there).
     """
-    check_range("density_factor", density_factor, 0.0, 2.0, low_open=True, high_open=True)
+    check_range("density_factor", density_factor, *DENSITY_FACTOR_RANGE, low_open=True, high_open=True)
     check_range("step", step, 0.0, 0.1, low_open=True)
     problem = _TrimProblem(eq, thrust_law)
     f, z, res = list(_continue(problem, [float(density_factor)], step))[-1]
@@ -537,14 +530,14 @@ def quasi_static_trim(
 
 
 def trim_sweep(
-    eq: Equilibrium, factors: Sequence[float], thrust_law: ThrustLaw = "held", step: float = 0.005
+    eq: Equilibrium, factors: Sequence[float], thrust_law: ThrustLaw = ThrustLaw.HELD, step: float = 0.005
 ) -> list[Trim | None]:
     """:func:`quasi_static_trim` for every density factor of ``factors`` (each in (0, 2)), continued once
     outward from f = 1 on each side; None from the first factor on a side where the branch is lost (no trim
     on the branch continued from the equilibrium). Same order as ``factors``."""
     check_range("step", step, 0.0, 0.1, low_open=True)
     for f in factors:
-        check_range("density_factor", f, 0.0, 2.0, low_open=True, high_open=True)
+        check_range("density_factor", f, *DENSITY_FACTOR_RANGE, low_open=True, high_open=True)
     problem = _TrimProblem(eq, thrust_law)
     found: dict[float, Trim] = {}
     for side in (sorted({float(f) for f in factors if f >= 1.0}), sorted({float(f) for f in factors if f < 1.0})[::-1]):
@@ -575,7 +568,7 @@ def _lambda_solve(
 
 
 def trim_lambda_curve(
-    eq: Equilibrium, lambdas: Sequence[float], thrust_law: ThrustLaw = "held", step: float = 0.005
+    eq: Equilibrium, lambdas: Sequence[float], thrust_law: ThrustLaw = ThrustLaw.HELD, step: float = 0.005
 ) -> list[Trim | None]:
     """Trims at prescribed lambdas (each in [-1, 1]), the density factor being the unknown, continued from
     the equilibrium (f = 1, lambda_eq) in lambda steps of at most ``step``: the whole branch, through the
@@ -615,7 +608,9 @@ def _steps(start: float, target: float, step: float) -> list[float]:
     return [start + (target - start) * (k + 1) / n for k in range(n - 1)] + [target]
 
 
-def trim_fold(eq: Equilibrium, thrust_law: ThrustLaw = "held", f_max: float = 1.4, step: float = 0.005) -> Trim | None:
+def trim_fold(
+    eq: Equilibrium, thrust_law: ThrustLaw = ThrustLaw.HELD, f_max: float = 1.4, step: float = 0.005
+) -> Trim | None:
     """The largest density factor (up to ``f_max``) with a trim on the branch from f = 1: the fold where
     that branch and a second one (for held thrust: the tether swung further back, lambda smaller) merge
     and end.
@@ -662,7 +657,7 @@ def trim_fold(eq: Equilibrium, thrust_law: ThrustLaw = "held", f_max: float = 1.
 
 
 def min_trim_residual(
-    eq: Equilibrium, density_factor: float, thrust_law: ThrustLaw = "held", n_starts: int = 24, seed: int = 0
+    eq: Equilibrium, density_factor: float, thrust_law: ThrustLaw = ThrustLaw.HELD, n_starts: int = 24, seed: int = 0
 ) -> dict[str, object]:
     """The smallest trim residual anywhere in :data:`TRIM_SEARCH_BOX` at ``density_factor``: bounded
     least squares (trust-region reflective) from ``n_starts`` uniformly random starts (``seed``).

@@ -1,4 +1,4 @@
-"""The figures of the paper's reproduction (:mod:`tether_env.analysis.report`): Fig. 3 to 13.
+"""The figures of the paper's reproduction (:mod:`tether_env.reproduction.report`): Fig. 3 to 13.
 
 Each function draws one figure (or, :func:`fig_loci`, the five root loci) on a
 :class:`matplotlib.figure.Figure`, never through pyplot's global state, and saves it as a PNG.
@@ -18,18 +18,26 @@ from numpy.typing import NDArray
 
 from tether_env.analysis.equilibrium import Branch, Equilibrium
 from tether_env.analysis.lqr import ClosedLoopRun
-from tether_env.analysis.orbit import HOLD_TOLERANCE_KM, RECOVERY_S, OrbitRun, RunDiagnostics, Trim
+from tether_env.analysis.timing import RECOVERY_S
 from tether_env.physics.state import THETA_P, THETA_T, R
+from tether_env.physics.termination import ALTITUDE_ERROR, FLIPPED_PROBE, NON_FINITE, REASONS, SLACK_TETHER
+from tether_env.physics.thrust import ThrustLaw
+from tether_env.reproduction.orbit import HOLD_TOLERANCE_KM, OrbitRun, RunDiagnostics, Trim
 
 LAW_STYLE = MappingProxyType(
     {
-        "held": MappingProxyType({"color": "tab:red", "label": "thrust held"}),
-        "bulge_tracking": MappingProxyType({"color": "tab:blue", "label": "thrust tracks the bulge"}),
+        ThrustLaw.HELD: MappingProxyType({"color": "tab:red", "label": "thrust held"}),
+        ThrustLaw.BULGE_TRACKING: MappingProxyType({"color": "tab:blue", "label": "thrust tracks the bulge"}),
     }
 )
 OFFSET_MARKER = MappingProxyType({0.0: ("o", "0 km start"), 10e3: ("s", "+10 km start")})
 REASON_COLOR = MappingProxyType(
-    {"slack_tether": "tab:red", "flipped_probe": "tab:purple", "altitude_error": "tab:orange", "non_finite": "k"}
+    {
+        REASONS[SLACK_TETHER]: "tab:red",
+        REASONS[FLIPPED_PROBE]: "tab:purple",
+        REASONS[ALTITUDE_ERROR]: "tab:orange",
+        REASONS[NON_FINITE]: "k",
+    }
 )
 
 
@@ -287,7 +295,7 @@ def fig_orbit_mechanism(
         vals = np.array([np.nan if t is None else getattr(t, key) for t in trims[law]])
         return np.interp(f, f_grid, vals, left=np.nan, right=np.nan)
 
-    held = diagnostics["held"]
+    held = diagnostics[ThrustLaw.HELD]
     t_ref = held.t / 3600.0
     left[0].plot(t_ref, held.bulge_factor, color="k", lw=1.2)
     left[0].axhline(f_star, color="tab:red", ls="--", lw=1)
