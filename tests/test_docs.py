@@ -25,8 +25,15 @@ def _blocks():
             yield pytest.param(language, code, skip, id=f"{page.relative_to(ROOT)}#{i}-{language}")
 
 
+@pytest.fixture(scope="session")
+def kernel_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One numba cache for every block of this session (``$XDG_CACHE_HOME``): each block runs with a fresh
+    ``$HOME``, and without a shared cache every one of them would compile the kernels again."""
+    return tmp_path_factory.mktemp("xdg_cache")
+
+
 @pytest.mark.parametrize(("language", "code", "skip"), list(_blocks()))
-def test_code_block_runs_as_written(language, code, skip, tmp_path):
+def test_code_block_runs_as_written(language, code, skip, tmp_path, kernel_cache):
     if skip:
         pytest.skip(skip)
     if language == "python":
@@ -34,7 +41,12 @@ def test_code_block_runs_as_written(language, code, skip, tmp_path):
     else:
         cmd, cwd = ["bash", "-euo", "pipefail", "-c", code], tmp_path
     bin_dir = str(Path(sys.executable).parent)
-    env = {"PATH": f"{bin_dir}:/usr/bin:/bin", "MPLBACKEND": "Agg", "HOME": str(tmp_path)}
+    env = {
+        "PATH": f"{bin_dir}:/usr/bin:/bin",
+        "MPLBACKEND": "Agg",
+        "HOME": str(tmp_path),
+        "XDG_CACHE_HOME": str(kernel_cache),
+    }
     done = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-4000:]
 
