@@ -254,7 +254,7 @@ def run_episodes(
     """
     specs = list(specs)
     if is_recurrent(agent):
-        env = gym.make(ENV_ID, **env_kwargs)
+        env = gym.make(ENV_ID, max_episode_steps=-1, **env_kwargs)  # the task ends its own episodes
         try:
             return [run_episode(env, agent, spec) for spec in specs]
         finally:
