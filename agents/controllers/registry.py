@@ -18,7 +18,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
 
 import gymnasium as gym
 
@@ -149,6 +148,8 @@ AGENT_SPECS: MappingProxyType[str, AgentSpec] = MappingProxyType(
 REFERENCE = next(name for name, spec in AGENT_SPECS.items() if spec.kind is AgentKind.REFERENCE)
 #: The name of the score's zero (the one :attr:`AgentKind.BASELINE` spec).
 BASELINE = next(name for name, spec in AGENT_SPECS.items() if spec.kind is AgentKind.BASELINE)
+#: The registered agents that are trained and shipped as model folders (:attr:`AgentSpec.shippable`).
+TRAINED = tuple(name for name, spec in AGENT_SPECS.items() if spec.shippable)
 
 
 def agent_spec(name: str) -> AgentSpec:
@@ -160,14 +161,9 @@ def agent_spec(name: str) -> AgentSpec:
     return AGENT_SPECS[name]
 
 
-def specs_of_kind(*kinds: AgentKind) -> tuple[AgentSpec, ...]:
-    """The registered specs of the given kinds, in registry order."""
-    return tuple(spec for spec in AGENT_SPECS.values() if spec.kind in kinds)
-
-
 def shipped_agents() -> list[str]:
     """The shippable agents whose model is shipped (``MODELS_DIR / name / model.zip`` exists)."""
-    return [spec.name for spec in AGENT_SPECS.values() if spec.shippable and (spec.model_dir / "model.zip").exists()]
+    return [name for name in TRAINED if (AGENT_SPECS[name].model_dir / "model.zip").exists()]
 
 
 @dataclass(frozen=True)
@@ -240,9 +236,3 @@ def make_agent(name: str, env: gym.Env) -> Agent:
     from agents.controllers.sb3 import load_policy_agent
 
     return load_policy_agent(ref.source, env)
-
-
-def describe(name: str) -> dict[str, Any]:
-    """A registered agent's name, kind and description, for tables and ``--help``."""
-    spec = agent_spec(name)
-    return {"name": spec.name, "kind": spec.kind.value, "description": spec.description}

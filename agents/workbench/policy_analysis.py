@@ -29,8 +29,8 @@ from numpy.typing import NDArray
 
 from agents.controllers.model_folder import read_model_folder
 from agents.controllers.registry import (
-    AGENT_SPECS,
     REFERENCE,
+    TRAINED,
     agent_label,
     agent_spec,
     make_agent,
@@ -47,7 +47,7 @@ from tether_env.physics.state import LAMBDA, N_LINEAR_STATE, STATE_NAMES
 
 FD_STEP = 1e-3  # finite-difference step, in observation units (the observation is of order one)
 #: The registered agents a model folder can hold (the trained kinds: learned and residual).
-LEARNED = tuple(spec.name for spec in AGENT_SPECS.values() if spec.shippable)
+LEARNED = TRAINED
 
 
 def policy_gain(agent: Any, lam_eq: float) -> dict[str, Any]:

@@ -32,13 +32,13 @@ import gymnasium as gym
 import numpy as np
 
 from agents.controllers.model_folder import copy_model_folder, read_info, read_model_folder, write_manifest
-from agents.controllers.registry import AGENT_SPECS, AgentKind
+from agents.controllers.registry import AGENT_SPECS, TRAINED, AgentKind
 from agents.errors import UserError, one_line
 from agents.workbench.runs import learning_curve_returns
 from tether_env import ENV_ID
 
 #: The names a model can be shipped as: the registered agents of the trained kinds.
-SHIPPABLE = tuple(spec.name for spec in AGENT_SPECS.values() if spec.shippable)
+SHIPPABLE = TRAINED
 #: The suite and master seed of the comparison with the model a new one replaces.
 COMPARE_SUITE = "nominal"
 COMPARE_SEED = 0
