@@ -85,6 +85,7 @@ class CallablePolicy:
             raise TypeError(f"{name} = {policy!r} is not callable")
         self.policy = policy
         self.name = name
+        self._row_by_row = False
 
     def predict(
         self,
@@ -96,8 +97,10 @@ class CallablePolicy:
         """The policy's actions for one observation (10,) or a batch (n, 10), shape (1,) or (n, 1)."""
         obs = np.asarray(observation, dtype=np.float32)
         batch = obs.reshape(-1, obs.shape[-1])
-        actions = self._call(batch)
-        if actions.size != batch.shape[0]:
+        actions = None if self._row_by_row else self._call(batch)
+        if actions is None or actions.size != batch.shape[0]:
+            # Not vectorised: from now on row by row, without first calling it on the batch every step.
+            self._row_by_row = batch.shape[0] > 1 or self._row_by_row
             actions = np.concatenate([self._call(row).reshape(-1)[:1] for row in batch])
             if actions.size != batch.shape[0]:
                 raise ValueError(f"{self.name} returned {actions.size} actions for {batch.shape[0]} observations")
