@@ -20,7 +20,7 @@ from __future__ import annotations
 import json
 import multiprocessing
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -148,12 +148,17 @@ def run_task(task: Task) -> list[EpisodeResult]:
         import torch
 
         torch.set_num_threads(1)  # one per worker process: several would oversubscribe the cores
-    env = gym.make(ENV_ID, **specs[0].env_kwargs)
+    return run_labelled(build_agent(agent_name, specs[0].env_kwargs), agent_label(agent_name), specs)
+
+
+def build_agent(name: str, env_kwargs: Mapping[str, Any]) -> Agent:
+    """The agent ``name`` (:func:`~agents.controllers.registry.make_agent`) designed for an environment made with
+    ``env_kwargs``."""
+    env = gym.make(ENV_ID, **dict(env_kwargs))
     try:
-        agent = make_agent(agent_name, env)
+        return make_agent(name, env)
     finally:
         env.close()
-    return run_labelled(agent, agent_label(agent_name), specs)
 
 
 def run_labelled(agent: Agent, label: str, specs: Sequence[EpisodeSpec]) -> list[EpisodeResult]:

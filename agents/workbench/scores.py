@@ -20,15 +20,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import gymnasium as gym
-
 from agents.controllers.external import as_agent
-from agents.controllers.registry import AGENT_SPECS, BASELINE, REFERENCE, make_agent
+from agents.controllers.registry import AGENT_SPECS, BASELINE, REFERENCE
 from agents.errors import UnknownNameError
 from agents.workbench.evaluation import EpisodeResult
-from agents.workbench.runner import chunks, run_labelled, summarize
+from agents.workbench.runner import build_agent, chunks, run_labelled, summarize
 from agents.workbench.suites import suite_episodes
-from tether_env import ENV_ID
 
 
 @dataclass(frozen=True)
@@ -117,15 +114,7 @@ def evaluate_policy(
     for chunk in chunks(specs):
         results += run_labelled(agent, label, chunk)
         for name in (REFERENCE, BASELINE):
-            results += run_labelled(_build(name, chunk[0].env_kwargs), name, chunk)
+            results += run_labelled(build_agent(name, chunk[0].env_kwargs), name, chunk)
     labels: Sequence[str] = (label, REFERENCE, BASELINE)
     results.sort(key=lambda e: (labels.index(e.agent), e.episode))
     return SuiteResult(suite, label, summarize(results, [suite], labels)[suite], results)
-
-
-def _build(name: str, env_kwargs: Any) -> Any:
-    env = gym.make(ENV_ID, **dict(env_kwargs))
-    try:
-        return make_agent(name, env)
-    finally:
-        env.close()
