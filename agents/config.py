@@ -37,7 +37,7 @@ import copy
 import inspect
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from importlib import import_module
 from pathlib import Path
 from types import MappingProxyType
@@ -389,6 +389,137 @@ _NORMALIZE_RULES = MappingProxyType(
 )
 
 
+#: The top-level key of this project's own training options in a config file. rl-baselines3-zoo reads only the
+#: environment id's entry and ignores this one, so a config with it still trains unchanged with the zoo (without
+#: the expert initialisation).
+EXPERT_KEY = "expert_init"
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    """Expert initialisation of a training run on the reference LQR (:mod:`agents.workbench.expert`).
+
+    A config turns it on with a top-level ``expert_init`` mapping beside the ``AtmoTether-v0`` entry; every key
+    is optional and defaults to the value below.
+
+    Parameters
+    ----------
+    expert_steps
+        Environment steps of the LQR, with command noise, on the training distribution: the states that fit
+        the observation statistics and the first behaviour-cloning dataset (>= 1).
+    command_noise
+        Standard deviation of the Gaussian noise on the LQR's command while collecting, units of lambda, [0, 1]:
+        the expert visits the states around its own path that the learner will reach.
+    behaviour_cloning
+        Fit the policy's deterministic action to the LQR's command (pure policies only; a residual policy starts
+        as the LQR already).
+    bc_epochs, bc_batch_size, bc_learning_rate
+        The regression: passes over the dataset per fit (>= 1), mini-batch size (>= 1), Adam's step (> 0).
+    dagger_rounds, dagger_steps
+        DAgger (Ross et al. 2011): rounds (>= 0) in which the cloned policy drives ``dagger_steps`` steps
+        (>= 1) itself, its states are labelled with the LQR's command and the policy is fitted again on all.
+    log_std
+        The policy's log standard deviation after cloning (exploration that keeps the expert's behaviour):
+        PPO's is set to it, SAC's and TQC's state-dependent one is cloned towards it; None leaves the policy's
+        own.
+    freeze_normalization
+        Fit the observation statistics on the expert's states and never update them while training, so that
+        a fitted policy keeps its gains (VecNormalize's running statistics drift as the policy changes).
+    critic_warmup_steps
+        Environment steps trained with the actor frozen, so that only the critic learns, before any policy
+        update (>= 0).
+    bc_weight, bc_anneal_steps
+        A behaviour-cloning term towards the expert's labels while fine-tuning: after each rollout the actor
+        takes gradient steps on the cloning loss with Adam's step ``bc_learning_rate * w``, ``w`` falling
+        linearly from ``bc_weight`` (>= 0; 0 turns it off) to 0 over ``bc_anneal_steps`` (>= 1) steps.
+    bc_steps_per_rollout
+        The gradient steps of that term after each rollout (>= 1).
+    prefill_buffer
+        SAC, TQC: put the expert's transitions in the replay buffer before training.
+    """
+
+    expert_steps: int = 49_152
+    command_noise: float = 0.05
+    behaviour_cloning: bool = True
+    bc_epochs: int = 30
+    bc_batch_size: int = 256
+    bc_learning_rate: float = 1e-3
+    dagger_rounds: int = 0
+    dagger_steps: int = 16_384
+    log_std: float | None = None
+    freeze_normalization: bool = True
+    critic_warmup_steps: int = 0
+    bc_weight: float = 0.0
+    bc_anneal_steps: int = 1_000_000
+    bc_steps_per_rollout: int = 10
+    prefill_buffer: bool = False
+
+    def __post_init__(self) -> None:
+        rules: dict[str, Rule] = {
+            "expert_steps": _integer(1),
+            "command_noise": _number(0.0, 1.0),
+            "behaviour_cloning": _boolean,
+            "bc_epochs": _integer(1),
+            "bc_batch_size": _integer(1),
+            "bc_learning_rate": _number(0.0, low_open=True),
+            "dagger_rounds": _integer(0),
+            "dagger_steps": _integer(1),
+            "log_std": _number(-20.0, 2.0, optional=True),
+            "freeze_normalization": _boolean,
+            "critic_warmup_steps": _integer(0),
+            "bc_weight": _number(0.0),
+            "bc_anneal_steps": _integer(1),
+            "bc_steps_per_rollout": _integer(1),
+            "prefill_buffer": _boolean,
+        }
+        for key, rule in rules.items():
+            rule(f"{EXPERT_KEY}.{key}", getattr(self, key), "")
+
+    @classmethod
+    def from_mapping(cls, value: Any, algorithm: str, residual: bool, normalizes: bool) -> ExpertConfig:
+        """The validated ``expert_init`` mapping of a config for ``algorithm``.
+
+        Raises
+        ------
+        ConfigError
+            For an unknown key, a bad value, or an option the algorithm or the policy cannot take (cloning a
+            residual policy, a buffer for PPO, freezing statistics that the config does not keep).
+        """
+        if value is None:
+            value = {}
+        if not isinstance(value, dict):
+            raise ConfigError(f"{EXPERT_KEY} = {value!r} must be a mapping of its options")
+        known = [f.name for f in fields(cls)]
+        unknown = sorted(set(value) - set(known))
+        if unknown:
+            raise ConfigError(f"unknown key(s) {unknown} in {EXPERT_KEY}; known: {known}")
+        try:
+            out = cls(**value)
+        except TypeError as err:  # a key that is not a string
+            raise ConfigError(f"{EXPERT_KEY}: {err}") from None
+        cloning = out.behaviour_cloning or out.dagger_rounds > 0 or out.bc_weight > 0
+        if residual and cloning:
+            raise ConfigError(
+                f"{EXPERT_KEY}: behaviour_cloning, dagger_rounds and bc_weight clone the LQR into a pure policy; "
+                "a residual policy starts as the LQR already (set behaviour_cloning: false, dagger_rounds: 0, "
+                "bc_weight: 0)"
+            )
+        if (out.dagger_rounds > 0 or out.bc_weight > 0) and not out.behaviour_cloning:
+            raise ConfigError(
+                f"{EXPERT_KEY}: dagger_rounds and bc_weight refine a cloned policy: set behaviour_cloning: true"
+            )
+        if out.prefill_buffer and algorithm in _ON_POLICY:
+            raise ConfigError(f"{EXPERT_KEY}.prefill_buffer = true: {algorithm} has no replay buffer")
+        if algorithm == "ppo_lstm":
+            raise ConfigError(f"{EXPERT_KEY}: not available for ppo_lstm (a recurrent policy)")
+        if out.freeze_normalization and not normalizes:
+            raise ConfigError(
+                f"{EXPERT_KEY}.freeze_normalization = true needs observation statistics: set normalize: "
+                "{norm_obs: true, ...} or freeze_normalization: false"
+            )
+        return out
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """A validated training config.
@@ -404,6 +535,7 @@ class TrainConfig:
     hyperparams: the algorithm's other keywords as given (schedules still strings).
     wrappers: the ``vec_env_wrapper`` entries in order, ``(import path, keywords)``.
     raw: the config mapping as read, for saving beside a run.
+    expert: the expert initialisation (the file's ``expert_init``), or None for none.
     """
 
     algorithm: str
@@ -415,6 +547,7 @@ class TrainConfig:
     hyperparams: dict[str, Any]
     wrappers: tuple[tuple[str, dict[str, Any]], ...]
     raw: dict[str, Any] = field(repr=False)
+    expert: ExpertConfig | None = None
 
     @property
     def residual_scale(self) -> float | None:
@@ -633,9 +766,11 @@ def parse_config(raw: Any, algorithm: str) -> TrainConfig:
     """
     if algorithm not in ALGORITHMS:
         raise ConfigError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
-    if not isinstance(raw, dict) or set(raw) != {ENV_ID}:
+    if not isinstance(raw, dict) or ENV_ID not in raw or not set(raw) <= {ENV_ID, EXPERT_KEY}:
         keys = sorted(map(str, raw)) if isinstance(raw, dict) else type(raw).__name__
-        raise ConfigError(f"a config must map exactly {ENV_ID!r} to its hyperparameters, got {keys}")
+        raise ConfigError(
+            f"a config must map {ENV_ID!r} to its hyperparameters (and may add {EXPERT_KEY!r}), got {keys}"
+        )
     params = raw[ENV_ID]
     if not isinstance(params, dict):
         raise ConfigError(f"{ENV_ID}: hyperparameters must be a mapping, got {type(params).__name__}")
@@ -680,6 +815,11 @@ def parse_config(raw: Any, algorithm: str) -> TrainConfig:
     _check_cross(hyperparams, n_envs, algorithm)
     gamma = hyperparams.get("gamma", _parameter_default(algorithm_class(algorithm).__init__, "gamma"))
     wrappers = _check_wrappers(params["vec_env_wrapper"], gamma) if params.get("vec_env_wrapper") else ()
+    expert = None
+    if EXPERT_KEY in raw:
+        normalizes = normalize is not None and bool(normalize.get("norm_obs", True))
+        residual = any(path == RESIDUAL for path, _ in wrappers)
+        expert = ExpertConfig.from_mapping(raw[EXPERT_KEY], algorithm, residual, normalizes)
     return TrainConfig(
         algorithm=algorithm,
         n_timesteps=n_timesteps,
@@ -690,6 +830,7 @@ def parse_config(raw: Any, algorithm: str) -> TrainConfig:
         hyperparams=hyperparams,
         wrappers=wrappers,
         raw=raw,
+        expert=expert,
     )
 
 

@@ -1,32 +1,44 @@
-# PPO on AtmoTether-v0, in the rl-baselines3-zoo format: it trains unchanged with
+# PPO on AtmoTether-v0, initialised on the reference LQR (behaviour cloning and DAgger, frozen observation
+# statistics, a critic warm-up, cautious fine-tuning with a fading cloning term: agents/workbench/expert.py).
+# This project's trainer runs all of it:
+#   atmotether train --config configs/ppo.yaml --seed 0
+# rl-baselines3-zoo reads only the AtmoTether-v0 entry (it ignores expert_init) and trains the same PPO from
+# scratch, in its format:
 #   python -m rl_zoo3.train --algo ppo --env AtmoTether-v0 --gym-packages tether_env --conf-file configs/ppo.yaml
-# and with this project's trainer (atmotether train --config configs/ppo.yaml --seed 0; agents/config.py).
+# The from-scratch protocol is configs/ppo_scratch.yaml.
 AtmoTether-v0:
-  n_timesteps: !!float 1e6
+  n_timesteps: !!float 3e6
   policy: MlpPolicy
   n_envs: 32
   normalize: {norm_obs: true, norm_reward: true, gamma: 0.999}
-  # The training distribution: whole-orbit episodes (the default length) with the stress suite's plant
-  # randomised, offsets to +/-20 km, a quarter of the starts untrimmed and half with the thrust held (the
-  # paper's scenarios); the LQR agent's slew limit, which the agent keeps (agents/controllers/sb3.py).
+  # The training distribution: whole-orbit episodes of the default plant and bulge, offsets to +/-10 km, a
+  # quarter of the starts untrimmed and 30% with the thrust held (the paper's law); the LQR holds 94% of it
+  # (docs/training.md). The LQR agent's slew limit is the agent's too (agents/controllers/sb3.py).
   env_kwargs:
-    altitude_offset_km: 20.0
-    density_scale_range: [0.7, 1.3]
-    bulge_amplitude_range: [0.0, 0.4]
-    r_cp_scale_range: [0.85, 1.15]
-    I_p_scale_range: [0.85, 1.15]
     untrimmed_start_probability: 0.25
-    held_thrust_probability: 0.5
+    held_thrust_probability: 0.3
     action_rate_limit_per_s: 0.1
-  vec_env_wrapper:
-    - agents.workbench.shaping.PotentialShaping: {altitude: 100, gamma: 0.999}  # training-only shaping
   n_steps: 256
   batch_size: 2048
-  n_epochs: 10
+  n_epochs: 5
   gamma: 0.999
   gae_lambda: 0.98
-  learning_rate: lin_2e-4
-  clip_range: 0.2
+  learning_rate: lin_3e-5
+  clip_range: 0.1
   ent_coef: 0.0
   max_grad_norm: 0.5
-  policy_kwargs: "dict(net_arch=[64, 64], activation_fn=nn.Tanh, log_std_init=-2.5)"
+  policy_kwargs: "dict(net_arch=[128, 128], activation_fn=nn.Tanh, log_std_init=-4.0)"
+expert_init:
+  expert_steps: 262144       # 8,192 steps (4,096 s) in each of the 32 environments
+  command_noise: 0.05
+  bc_epochs: 20
+  bc_batch_size: 512
+  bc_learning_rate: !!float 1e-3
+  dagger_rounds: 3
+  dagger_steps: 131072
+  log_std: -4.0
+  freeze_normalization: true
+  critic_warmup_steps: 491520  # 60 rollouts
+  bc_weight: 1.0
+  bc_anneal_steps: 2000000
+  bc_steps_per_rollout: 10

@@ -15,7 +15,7 @@ from agents.cli.common import run_cli, run_command
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    """Compare as the command line asks; the report. A mistake raises :class:`agents.cli.UserError`."""
+    """Compare as the command line asks; the report. A mistake raises :class:`agents.errors.UserError`."""
     return run_command(compare, argv, prog="python -m scripts.compare")
 
 

@@ -15,7 +15,7 @@ from agents.cli.common import run_cli, run_command
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    """Evaluate as the command line asks; the results. A mistake raises :class:`agents.cli.UserError`."""
+    """Evaluate as the command line asks; the results. A mistake raises :class:`agents.errors.UserError`."""
     return run_command(evaluate, argv, prog="python -m scripts.evaluate")
 
 

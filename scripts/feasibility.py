@@ -15,7 +15,7 @@ from agents.cli.common import run_cli, run_command
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    """Run the study as the command line asks; the results. A mistake raises :class:`agents.cli.UserError`."""
+    """Run the study as the command line asks; the results. A mistake raises :class:`agents.errors.UserError`."""
     return run_command(feasibility, argv, prog="python -m scripts.feasibility")
 
 

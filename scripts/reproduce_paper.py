@@ -16,7 +16,7 @@ from agents.cli.common import run_cli, run_command
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    """Reproduce as the command line asks; the report. A mistake raises :class:`agents.cli.UserError`."""
+    """Reproduce as the command line asks; the report. A mistake raises :class:`agents.errors.UserError`."""
     return run_command(reproduce, argv, prog="python -m scripts.reproduce_paper")
 
 

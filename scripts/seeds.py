@@ -16,7 +16,8 @@ from agents.cli.common import run_cli, run_command
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    """Evaluate and summarise as the command line asks; the report. A mistake raises :class:`agents.cli.UserError`."""
+    """Evaluate and summarise as the command line asks; the report. A mistake raises
+    :class:`agents.errors.UserError`."""
     return run_command(seeds, argv, prog="python -m scripts.seeds")
 
 

@@ -15,7 +15,7 @@ from agents.cli.common import run_cli, run_command
 
 
 def main(argv: list[str] | None = None) -> Path:
-    """Ship as the command line asks; the folder shipped to. A mistake raises :class:`agents.cli.UserError`."""
+    """Ship as the command line asks; the folder shipped to. A mistake raises :class:`agents.errors.UserError`."""
     return run_command(ship, argv, prog="python -m scripts.ship")
 
 

@@ -18,7 +18,7 @@ from agents.cli.common import run_cli, run_command
 
 
 def main(argv: list[str] | None = None) -> Path:
-    """Train or resume as the command line asks; the run folder. A mistake raises :class:`agents.cli.UserError`."""
+    """Train or resume as the command line asks; the run folder. A mistake raises :class:`agents.errors.UserError`."""
     return run_command(train, argv, prog="python -m scripts.train")
 
 

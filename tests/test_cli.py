@@ -1,8 +1,9 @@
-"""The installed ``atmotether`` command: every subcommand's help, an evaluation from outside the repository,
-one-line errors with exit status 2, output folders that are not overwritten unless asked, and provenance
-outside a git checkout."""
+"""The installed ``atmotether`` command: every subcommand's help (plain text, every default shown), an evaluation
+from outside the repository, one-line errors with exit status 2, output folders that are not overwritten unless
+asked, and provenance outside a git checkout."""
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -10,13 +11,15 @@ from pathlib import Path
 import pytest
 
 from agents.cli import main as cli
-from agents.cli.common import command_parser, prepare_output_folder
+from agents.cli.common import command_parser, has_shown_default, prepare_output_folder
 from agents.cli.main import COMMANDS, build_parser
 from agents.errors import UserError
 from tether_env import provenance
 
 REPO = Path(__file__).resolve().parent.parent
 ATMOTETHER = Path(sys.executable).parent / "atmotether"  # the entry point of the environment running the tests
+#: reStructuredText that --help must not show: literals, Sphinx roles, interpreted text, a literal block's ``::``.
+RST_MARKUP = re.compile(r"``|:(?:py:)?[a-z]+:`|`|::$", re.MULTILINE)
 
 
 def _atmotether(*args: str, cwd: Path) -> subprocess.CompletedProcess:
@@ -52,6 +55,14 @@ def test_every_subcommand_has_help_from_any_folder(tmp_path, command):
     for flag in flags:
         assert flag in result.stdout, flag
     assert not list(tmp_path.iterdir())  # help writes nothing
+    markup = RST_MARKUP.search(result.stdout)
+    assert markup is None, f"atmotether {command or ''} --help shows {markup.group()!r}"
+    main = build_parser()
+    parser = main if command is None else next(a for a in main._actions if a.dest == "_command").choices[command]
+    shown = " ".join(result.stdout.split())  # the terminal's width wraps a help text anywhere
+    for action in parser._actions:
+        if has_shown_default(action):
+            assert f"(default: {action.default}" in shown, f"atmotether {command} {action.option_strings}: no default"
 
 
 def test_the_subcommands_and_the_scripts_share_their_flags():

@@ -37,6 +37,7 @@ BINARY = b"\xff\xfe\x00\x01binary\x80"
 
 def _tiny_config(folder: Path, name: str = "ppo") -> Path:
     raw = yaml.safe_load((REPO / "configs" / f"{name}.yaml").read_text())
+    raw.pop("expert_init", None)  # tests/test_expert.py tests it
     raw[ENV].update(TINY)
     path = folder / f"{name}.yaml"
     path.write_text(yaml.safe_dump(raw))
@@ -100,7 +101,7 @@ def test_sigterm_saves_a_checkpoint_that_resume_continues(tmp_path):
     Ctrl-C, and --resume continues from that checkpoint."""
     proc = _train_process(_tiny_config(tmp_path), tmp_path / "runs", 10_000_000)
     run = tmp_path / "runs" / "ppo_s0"
-    _wait_for(lambda: _events_size(run) >= 0, proc, "TensorBoard log")
+    _wait_for(lambda: (run / "learning_curve.csv").is_file(), proc, "the evaluation at step 0")
     header = _events_size(run)
     _wait_for(lambda: _events_size(run) > header, proc, "first rollout logged")  # steps have been trained
     proc.send_signal(signal.SIGTERM)
@@ -132,6 +133,8 @@ def test_a_signal_while_the_interruption_s_checkpoint_is_written_waits_for_it(tm
         return original(model, run, wall_s)
 
     def first_ctrl_c(steps, mean):
+        if steps == 0:  # the evaluation where the curve starts: nothing trained yet
+            return
         monkeypatch.setattr(runs, "save_checkpoint", interrupted_save)
         raise KeyboardInterrupt
 
@@ -165,7 +168,9 @@ def test_a_run_killed_before_its_first_checkpoint_restarts_with_resume(tmp_path,
     assert info["timesteps_done"] == 256 and info["seed"] == 0
     assert info["resumes"] == [{**info["resumes"][0], "from_timesteps": 0, "restarted": "no checkpoint"}]
     fresh = train.main(["--config", str(config), "--out", str(tmp_path / "fresh"), "--timesteps", "256", *QUIET])
-    assert _returns(run) == _returns(fresh) and len(_returns(run)) == 2  # the wall-clock column differs
+    assert (
+        _returns(run) == _returns(fresh) and len(_returns(run)) == 3
+    )  # the start, 128, 256; the wall-clock column differs
 
     # A finished run (or a model folder) without checkpoints is never restarted over its model.
     shutil.rmtree(run / "checkpoints")
@@ -367,6 +372,9 @@ def test_help_is_plain_text_and_shows_every_default(name, parser):
     text = parser.format_help()
     for markup in ("``", ":mod:", ":func:", ":class:", ":meth:", ":data:", ":attr:"):
         assert markup not in text, f"{name} --help shows {markup}"
+    # Any other Sphinx role, interpreted text in single backticks, a literal block's closing "::".
+    markup = re.search(r":(?:py:)?[a-z]+:`|`|::$", text, re.MULTILINE)
+    assert markup is None, f"{name} --help shows {markup.group()!r}"
     formatter = parser._get_formatter()
     for action in parser._actions:
         if not action.help:

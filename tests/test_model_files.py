@@ -224,10 +224,12 @@ def test_every_shipped_folder_has_a_manifest_that_holds(name):
 
 def test_the_config_hash_does_not_depend_on_how_the_yaml_is_written():
     raw = yaml.safe_load(open("configs/ppo.yaml"))
-    reordered = {ENV: dict(reversed(list(raw[ENV].items())))}
+    reordered = {key: dict(reversed(list(raw[key].items()))) for key in reversed(list(raw))}
     assert manifest.config_sha256(raw) == manifest.config_sha256(reordered)
-    changed = {ENV: {**raw[ENV], "n_steps": raw[ENV]["n_steps"] + 1}}
+    changed = {**raw, ENV: {**raw[ENV], "n_steps": raw[ENV]["n_steps"] + 1}}
     assert manifest.config_sha256(raw) != manifest.config_sha256(changed)
+    expert = {**raw, "expert_init": {**raw["expert_init"], "dagger_rounds": 0}}  # the expert section counts too
+    assert manifest.config_sha256(raw) != manifest.config_sha256(expert)
 
 
 def _edit_stats(folder: Path, **changes) -> None:
@@ -418,6 +420,7 @@ def _tiny_ppo_run(root: Path) -> Path:
     from agents.workbench.training import start_run
 
     raw = yaml.safe_load(open("configs/ppo.yaml"))
+    raw.pop("expert_init")  # tests/test_expert.py tests it
     raw[ENV].update({"n_envs": 4, "n_steps": 128, "batch_size": 256, "n_epochs": 2})
     raw[ENV]["env_kwargs"]["episode_duration_s"] = 100.0
     path = root / "ppo.yaml"

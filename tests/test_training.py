@@ -44,6 +44,7 @@ ENV = "AtmoTether-v0"
 SHIPPED = {
     "ppo": "ppo",
     "ppo_residual": "ppo",
+    "ppo_scratch": "ppo",
     "ppo_lstm": "ppo_lstm",
     "sac": "sac",
     "sac_residual": "sac",
@@ -57,8 +58,10 @@ def _raw(name: str) -> dict:
 
 
 def _tiny_config(tmp_path, name: str, **changes) -> str:
-    """configs/<name>.yaml with ``changes``, written to ``tmp_path/<name>.yaml`` (its algorithm from the name)."""
+    """configs/<name>.yaml with ``changes``, written to ``tmp_path/<name>.yaml`` (its algorithm from the name),
+    without its expert initialisation (tests/test_expert.py tests that)."""
     raw = _raw(name)
+    raw.pop("expert_init", None)
     raw[ENV].update(changes)
     path = tmp_path / f"{name}.yaml"
     path.write_text(yaml.safe_dump(raw))
@@ -338,7 +341,7 @@ def test_a_config_refuses_a_policy_kwargs_string_that_is_not_literal():
 def test_policy_kwargs_string_and_mapping_give_the_same_policy():
     import torch.nn as nn
 
-    string, mapping = _raw("ppo"), _raw("ppo")
+    string, mapping = _raw("ppo_scratch"), _raw("ppo_scratch")
     mapping[ENV]["policy_kwargs"] = {"net_arch": [64, 64], "activation_fn": "tanh", "log_std_init": -2.5}
     kwargs = [parse_config(raw, "ppo").algorithm_kwargs()["policy_kwargs"] for raw in (string, mapping)]
     assert kwargs[0] == kwargs[1] == {"net_arch": [64, 64], "activation_fn": nn.Tanh, "log_std_init": -2.5}
@@ -349,6 +352,7 @@ def test_policy_kwargs_string_and_mapping_give_the_same_policy():
 
 def _with_wrappers(name: str, wrappers) -> dict:
     raw = _raw(name)
+    raw.pop("expert_init", None)  # clones a pure policy: refused with a residual wrapper
     raw[ENV]["vec_env_wrapper"] = wrappers
     return raw
 
@@ -445,7 +449,7 @@ def test_config_algorithm_given_wins_and_is_checked():
 
 
 def test_config_needs_the_env_id_at_the_top():
-    with pytest.raises(ConfigError, match="must map exactly 'AtmoTether-v0'"):
+    with pytest.raises(ConfigError, match="must map 'AtmoTether-v0' to its hyperparameters"):
         parse_config({"CartPole-v1": {}}, "ppo")
 
 
@@ -523,7 +527,7 @@ def test_the_budget_is_kept_to_within_a_rollout_and_the_curve_always_written(tmp
     run = _train(tmp_path, "ppo", timesteps=1100, extra=extra)
     done = _info(run)["timesteps_done"]
     assert done == 1024 and abs(done - 1100) <= 512 / 2
-    assert [t for t, _, _ in _curve(run)] == [1024]
+    assert [t for t, _, _ in _curve(run)] == [0, 1024]  # where the curve starts, and the end
 
 
 def test_same_seed_same_learning_curve(tmp_path, ppo_run):
@@ -542,7 +546,7 @@ def test_resume_extends_the_run_to_the_new_budget(tmp_path, ppo_run):
     assert yaml.safe_load((run / "config.yaml").read_text())[ENV]["n_timesteps"] == 2048
     after = _curve(run)
     assert after[: len(before)] == before  # the history is kept, with its wall-clock times
-    assert [t for t, _, _ in after] == [512, 1024, 1536, 2048]  # the run's own evaluation frequency
+    assert [t for t, _, _ in after] == [0, 512, 1024, 1536, 2048]  # the start, then the run's own frequency
     evaluations = np.load(run / "eval" / "evaluations.npz")
     assert evaluations["timesteps"].tolist() == [512, 1024, 1536, 2048] and evaluations["results"].shape == (4, 2)
     assert [c.timesteps for c in runs.checkpoints(run)] == [2048, 1536, 1024, 512]  # and checkpoint frequency
@@ -572,7 +576,7 @@ def test_resume_drops_the_evaluations_after_its_checkpoint(tmp_path, ppo_run):
     first = _curve(run)[0]
     train.main(["--resume", str(run), "--timesteps", "1536", "--no-progress"])
     curve = _curve(run)
-    assert curve[0] == first and [t for t, _, _ in curve] == [512, 1024, 1536]
+    assert curve[0] == first and [t for t, _, _ in curve] == [0, 512, 1024, 1536]
     assert np.load(run / "eval" / "evaluations.npz")["timesteps"].tolist() == [512, 1024, 1536]
 
 
@@ -661,6 +665,7 @@ def test_config_saved_in_the_run_is_the_resolved_one(tmp_path):
     run = _train(tmp_path, "ppo", timesteps=777)
     saved = yaml.safe_load((run / "config.yaml").read_text())
     expected = copy.deepcopy(_raw("ppo"))
+    expected.pop("expert_init")
     expected[ENV].update(TINY["ppo"], n_timesteps=777)
     assert saved == expected
 
@@ -799,9 +804,18 @@ def test_shipped_models_were_trained_from_the_configs_as_they_are(name):
     import agents
 
     folder = agents.MODELS_DIR / name
-    assert yaml.safe_load((folder / "config.yaml").read_text()) == _raw(name)
-    cfg = load_config(f"configs/{name}.yaml")
-    assert json.loads((folder / "run.json").read_text())["timesteps_done"] == cfg.timesteps_to_train(0)
+    saved = yaml.safe_load((folder / "config.yaml").read_text())
+    info = json.loads((folder / "run.json").read_text())
+    budget = saved[ENV].pop("n_timesteps")
+    config = _raw(name)
+    config[ENV].pop("n_timesteps")
+    assert saved == config  # everything but the budget, which a run records and docs/training.md states
+    assert info["n_timesteps"] == budget and info["config"] == f"configs/{name}.yaml"
+    if not info.get("resumes"):  # trained in one go: exactly the config's budget
+        assert budget == load_config(f"configs/{name}.yaml").n_timesteps
+        assert info["timesteps_done"] == load_config(f"configs/{name}.yaml").timesteps_to_train(0)
+    else:  # stopped and resumed to a stated budget: it trained exactly that
+        assert info["timesteps_done"] == budget
 
 
 # --- shaping and the slew limit --------------------------------------------------------------------------

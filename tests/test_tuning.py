@@ -36,6 +36,7 @@ TRIAL = ["--trial-timesteps", "256", "--evaluations", "2", "--eval-episodes", "2
 
 def _tiny_config(tmp_path: Path, name: str = "ppo_residual") -> Path:
     raw = yaml.safe_load((ROOT / "configs" / f"{name}.yaml").read_text())
+    raw.pop("expert_init", None)  # tests/test_expert.py tests it
     params = raw[ENV]
     params.update(TINY if name.startswith("ppo") else {"n_envs": 2, "learning_starts": 50, "buffer_size": 2000})
     params["env_kwargs"] = {**params["env_kwargs"], "episode_duration_s": 10.0}
@@ -165,11 +166,11 @@ def test_two_worker_processes_share_a_study_in_postgresql(tmp_path, postgres_url
 
 
 def test_the_best_trial_is_written_as_a_config_that_reproduces_it(tmp_path, monkeypatch):
-    config = _tiny_config(tmp_path, "ppo")
+    config = _tiny_config(tmp_path, "ppo_scratch")  # the config with the shaping
     monkeypatch.chdir(tmp_path)  # the defaults: tune/<study>.log and tune/<study>_best.yaml
     best_path = tune.main(["--config", str(config), "--trials", "3", "--pruner", "none", *TRIAL])
-    assert best_path == Path("tune/ppo_best.yaml") and Path("tune/ppo.log").is_file()
-    study = optuna.load_study(study_name="ppo", storage=tuning.open_storage(None, "ppo"))
+    assert best_path == Path("tune/ppo_scratch_best.yaml") and Path("tune/ppo_scratch.log").is_file()
+    study = optuna.load_study(study_name="ppo_scratch", storage=tuning.open_storage(None, "ppo_scratch"))
     best = study.best_trial
     changed = best.user_attrs["config"]
     assert len({t.value for t in study.trials}) == 3  # so that only the best trial's config scores its value
@@ -250,7 +251,8 @@ def test_policy_kwargs_strings_round_trip():
 
 def test_the_objective_s_episodes_are_neither_the_suites_nor_training_ones():
     from agents.workbench.suites import SUITE_SPECS, suite_episodes
-    from agents.workbench.training import EVAL_ENVS, EVAL_SEED_OFFSET
+    from agents.workbench.training import EVAL_ENVS
+    from agents.workbench.training_evaluation import EVAL_SEED_OFFSET
 
     seeds = range(100)
     objective = {seed + EVAL_SEED_OFFSET + i for seed in seeds for i in range(EVAL_ENVS)}

@@ -56,7 +56,21 @@ def _tail(text: str, lines: int = 30) -> str:
 def run_zoo(cwd: Path, algo: str, conf: Path, n_timesteps: int) -> tuple[list[str], Path]:
     """Run the zoo's trainer as a user would, from ``cwd``; fail with its output's tail unless it exits 0.
 
-    :return: the command line and the log folder.
+    Parameters
+    ----------
+    cwd
+        The folder it runs in; the logs go to ``cwd / "logs"``.
+    algo
+        The zoo's algorithm name.
+    conf
+        The zoo-format config file.
+    n_timesteps
+        Steps to train.
+
+    Returns
+    -------
+    tuple[list[str], Path]
+        The command line (without the interpreter) and the log folder.
     """
     logs = cwd / "logs"
     command = [

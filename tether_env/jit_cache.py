@@ -3,7 +3,7 @@
 Numba's on-disk cache (``@njit(cache=True)``) is invalidated when the source file of a cached function
 changes, but not when a function it calls in another module does: after an edit of
 :mod:`tether_env.physics.core`, the kernels of :mod:`tether_env.envs.kernels` would go on running the old
-equations of motion from the cache, silently (measured in this project: a return off by 2 in 15,000).
+equations of motion from the cache, silently (what that did once in this project: docs/performance.md).
 :func:`configure` therefore points numba's cache at a folder named after a hash of every module that holds
 compiled code (every module of the package, to be safe and simple), so that a change to any of them
 compiles everything afresh. It runs once, on importing

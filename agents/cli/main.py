@@ -12,7 +12,18 @@ import sys
 from types import MappingProxyType, ModuleType
 from typing import Any
 
-from agents.cli.commands import benchmark, compare, evaluate, feasibility, reproduce, seeds, ship, train, tune
+from agents.cli.commands import (
+    benchmark,
+    compare,
+    evaluate,
+    feasibility,
+    reproduce,
+    seeds,
+    ship,
+    tolerance,
+    train,
+    tune,
+)
 from agents.cli.common import ArgumentParser, run_cli, summary
 
 PROG = "atmotether"
@@ -28,6 +39,7 @@ COMMANDS: MappingProxyType[str, ModuleType] = MappingProxyType(
         "compare": compare,
         "benchmark": benchmark,
         "feasibility": feasibility,
+        "tolerance": tolerance,
     }
 )
 
@@ -39,7 +51,7 @@ def build_parser() -> ArgumentParser:
     parser = ArgumentParser(
         prog=PROG,
         description="AtmoTether: the paper's reproduction, the evaluation of agents, training, shipping, the "
-        "policy comparison and the benchmark. `atmotether COMMAND --help` lists a command's flags.",
+        "policy comparison and the benchmark. atmotether COMMAND --help lists a command's flags.",
     )
     parser.add_argument("--version", action="version", version=installed_version())
     commands = parser.add_subparsers(dest="_command", metavar="COMMAND", required=True)

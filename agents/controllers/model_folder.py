@@ -64,9 +64,12 @@ class NormalizationStats:
 
     Attributes
     ----------
-    obs_mean, obs_var, obs_count: the observations' running statistics (float64).
-    ret_mean, ret_var, ret_count: the discounted returns' running statistics (0-d float64).
-    clip_obs, clip_reward, gamma, epsilon, norm_obs, norm_reward: the ``VecNormalize`` options.
+    obs_mean, obs_var, obs_count
+        The observations' running statistics (float64).
+    ret_mean, ret_var, ret_count
+        The discounted returns' running statistics (0-d float64).
+    clip_obs, clip_reward, gamma, epsilon, norm_obs, norm_reward
+        The ``VecNormalize`` options.
     """
 
     obs_mean: NDArray[np.float64]
@@ -214,7 +217,22 @@ def convert_vecnormalize_pickle(folder: str | Path) -> Path:
 
     This unpickles the file, so it can run code: use it only on files you made. The pickle is left in place.
 
-    :return: the path written.
+    Parameters
+    ----------
+    folder
+        The folder holding ``vecnormalize.pkl``; ``normalization.npz`` is written there.
+
+    Returns
+    -------
+    Path
+        The path written.
+
+    Raises
+    ------
+    MissingFileError
+        If ``folder`` holds no ``vecnormalize.pkl``.
+    RunFolderError
+        If the pickle holds no ``VecNormalize``, or its statistics are not valid ones (:class:`NormalizationStats`).
     """
     import pickle
 
@@ -328,10 +346,24 @@ def _manifest_names(config: TrainConfig) -> list[str]:
 def read_model_folder(folder: str | Path, algorithm: str | None = None) -> ModelFolder:
     """Check a model folder and read its config, statistics and manifest (never its model; see the module's notes).
 
-    :param folder: the folder.
-    :param algorithm: one of :data:`agents.config.ALGORITHMS`; read from ``run.json`` when not given.
-    :raises MissingFileError: naming the file that is missing (``manifest.json`` too, with how to write one).
-    :raises RunFolderError: naming the file that is invalid or not the one its manifest records.
+    Parameters
+    ----------
+    folder
+        The folder.
+    algorithm
+        One of :data:`agents.config.ALGORITHMS`; read from ``run.json`` when not given.
+
+    Returns
+    -------
+    ModelFolder
+        The folder's algorithm, config, statistics (None if it does not normalise) and manifest.
+
+    Raises
+    ------
+    MissingFileError
+        Naming the file that is missing (``manifest.json`` too, with how to write one).
+    RunFolderError
+        Naming the file that is invalid or not the one its manifest records.
     """
     folder = Path(folder)
     algorithm, config, stats = _read_contents(folder, algorithm)
@@ -347,9 +379,24 @@ def write_manifest(folder: str | Path, algorithm: str | None = None) -> Path:
     its ``model.zip`` is hashed, not loaded. Training's final save and ``atmotether ship`` call this; call it
     yourself only for a folder you trust (one trained before manifests existed, or one you changed on purpose).
 
-    :param folder: the model folder.
-    :param algorithm: its algorithm; read from ``run.json`` when not given.
-    :return: the path written.
+    Parameters
+    ----------
+    folder
+        The model folder.
+    algorithm
+        Its algorithm; read from ``run.json`` when not given.
+
+    Returns
+    -------
+    Path
+        The path written.
+
+    Raises
+    ------
+    MissingFileError
+        Naming the file of the folder that is missing.
+    RunFolderError
+        Naming the file that is invalid.
     """
     folder = Path(folder)
     algorithm, config, _ = _read_contents(folder, algorithm)

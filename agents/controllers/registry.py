@@ -126,7 +126,7 @@ AGENT_SPECS: MappingProxyType[str, AgentSpec] = MappingProxyType(
         for spec in (
             AgentSpec("lqr", AgentKind.REFERENCE, "the LQR built from the environment's linearisation", _lqr),
             AgentSpec("trim", AgentKind.BASELINE, "lambda held at the equilibrium's lambda_eq", _trim),
-            AgentSpec("ppo", AgentKind.LEARNED, "PPO policy (configs/ppo.yaml)", algorithm="ppo"),
+            AgentSpec("ppo", AgentKind.LEARNED, "PPO policy cloned from the LQR (configs/ppo.yaml)", algorithm="ppo"),
             AgentSpec("sac", AgentKind.LEARNED, "SAC policy (configs/sac.yaml)", algorithm="sac"),
             AgentSpec("tqc", AgentKind.LEARNED, "sb3-contrib TQC policy (configs/tqc.yaml)", algorithm="tqc"),
             AgentSpec(
@@ -153,7 +153,7 @@ TRAINED = tuple(name for name, spec in AGENT_SPECS.items() if spec.shippable)
 
 
 def agent_spec(name: str) -> AgentSpec:
-    """The registered spec called ``name``; a :class:`UserError` naming the registered ones otherwise."""
+    """The registered spec called ``name``; a :class:`~agents.errors.UserError` naming the registered ones otherwise."""
     if name not in AGENT_SPECS:
         raise UnknownNameError(
             f"agent = {name!r} is not one of {tuple(AGENT_SPECS)} or LABEL=MODEL_DIR / LABEL=module:attr"

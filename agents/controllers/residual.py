@@ -54,8 +54,15 @@ class ResidualLQR(VecEnvWrapper):
 
     Parameters
     ----------
-    venv: AtmoTether-v0 environments (the batched SB3 VecEnv or the zoo's DummyVecEnv of ``gym.make``).
-    scale: the correction's bound, units of lambda, in (0, 2].
+    venv
+        AtmoTether-v0 environments (the batched SB3 VecEnv or the zoo's DummyVecEnv of ``gym.make``).
+    scale
+        The correction's bound, units of lambda, in (0, 2].
+
+    Raises
+    ------
+    ValueError
+        If ``scale`` is outside (0, 2], or ``venv`` is not of AtmoTether-v0 (:class:`LQRAgent`).
     """
 
     def __init__(self, venv: VecEnv, scale: float = DEFAULT_SCALE) -> None:
@@ -98,9 +105,17 @@ class ResidualAgent:
 
     Parameters
     ----------
-    policy: the policy's agent (:class:`agents.controllers.sb3.SB3Agent`), whose actions are the corrections.
-    env: the AtmoTether-v0 environment it acts on (the LQR is designed from it).
-    scale: the correction's bound, as in training.
+    policy
+        The policy's agent (:class:`agents.controllers.sb3.SB3Agent`), whose actions are the corrections.
+    env
+        The AtmoTether-v0 environment it acts on (the LQR is designed from it).
+    scale
+        The correction's bound, as in training, units of lambda, in (0, 2].
+
+    Raises
+    ------
+    ValueError
+        If ``scale`` is outside (0, 2], or ``env`` is not an AtmoTether-v0 environment (:class:`LQRAgent`).
     """
 
     def __init__(self, policy: Any, env: Any, scale: float) -> None:

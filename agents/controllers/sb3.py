@@ -159,10 +159,24 @@ def load_sb3_model(blob: bytes, source: Path, config: TrainConfig) -> Any:
     """The SB3 model in the bytes ``blob`` of ``source`` (a ``model.zip``) of ``config``'s algorithm, loaded
     without unpickling anything (see the module's notes).
 
-    :param blob: the archive's bytes (read once, so that what is checked is what is loaded).
-    :param source: where they came from, for the messages.
-    :param config: the validated config the model was trained with.
-    :raises RunFolderError: naming the file and the entry that is not what a model of ``config`` holds.
+    Parameters
+    ----------
+    blob
+        The archive's bytes (read once, so that what is checked is what is loaded).
+    source
+        Where they came from, for the messages.
+    config
+        The validated config the model was trained with.
+
+    Returns
+    -------
+    Any
+        The model, an instance of ``config``'s SB3 algorithm class, on the CPU.
+
+    Raises
+    ------
+    RunFolderError
+        Naming the file and the entry that is not what a model of ``config`` holds.
     """
     import torch
 
@@ -215,14 +229,91 @@ def load_sb3_model(blob: bytes, source: Path, config: TrainConfig) -> Any:
     return model
 
 
-class SB3Agent:
+def policy_max_step(config: TrainConfig) -> float | None:
+    """The largest change of lambda per control period that a policy trained with ``config`` keeps (its
+    ``env_kwargs``' slew limit times the control period), or None if it was trained without one."""
+    rate = config.env_kwargs.get("action_rate_limit_per_s")
+    if rate is None:
+        return None
+    period = config.env_kwargs.get("control_period_s", AtmoTetherConfig.control_period_s)
+    return float(rate) * float(period)
+
+
+def model_inputs(model: Any, observation: NDArray) -> NDArray[np.float32]:
+    """Raw observations (..., 10) as the policy of ``model`` sees them: normalised with the current statistics
+    of its VecNormalize, if it has one."""
+    venv = model.get_vec_normalize_env()
+    if venv is None:
+        return np.asarray(observation, dtype=np.float32)
+    return np.asarray(venv.normalize_obs(np.asarray(observation, dtype=np.float64)), dtype=np.float32)
+
+
+class LivePolicyAgent:
+    """A model in memory (one being trained) behind the same ``predict`` as :class:`SB3Agent`: the observations
+    normalised with the model's current VecNormalize statistics, the slew limit of its config kept.
+
+    Parameters
+    ----------
+    model
+        An SB3 model; its ``get_vec_normalize_env()`` (or None) normalises the observations.
+    config
+        The config it is trained with.
+    """
+
+    def __init__(self, model: Any, config: TrainConfig) -> None:
+        self.model, self.config = model, config
+        self.max_step = policy_max_step(config)
+        self.observation_space = observation_space()
+        self.action_space = action_space()
+
+    def normalize(self, observation: NDArray) -> NDArray[np.float32]:
+        """The observation as the policy sees it now."""
+        return model_inputs(self.model, observation)
+
+    def predict_raw(
+        self, observation: NDArray, state: Any = None, episode_start: NDArray | None = None, deterministic: bool = True
+    ) -> tuple[NDArray[np.float32], Any]:
+        """The policy's own actions on raw observations, before any slew limit."""
+        action, state = self.model.predict(
+            self.normalize(observation), state=state, episode_start=episode_start, deterministic=deterministic
+        )
+        return np.asarray(action, dtype=np.float32), state
+
+    def predict(
+        self,
+        observation: NDArray,
+        state: Any = None,
+        episode_start: NDArray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], Any]:
+        """SB3's ``predict`` on raw observations, slew-limited if the config is."""
+        action, state = self.predict_raw(observation, state, episode_start, deterministic)
+        if self.max_step is not None:
+            return slew_limited(action, observation, self.max_step), state
+        return action, state
+
+    def command(self, observation: NDArray) -> NDArray[np.float32]:
+        """The policy's deterministic lambda command before any slew limit, (..., 1)."""
+        return self.predict_raw(observation, deterministic=True)[0]
+
+
+class SB3Agent(LivePolicyAgent):
     """A trained policy and its observation normalisation.
 
     Parameters
     ----------
-    model_dir: a model folder: ``model.zip``, ``config.yaml``, ``normalization.npz`` if the config
-        normalises, ``manifest.json``, and ``run.json`` unless ``algorithm`` is given.
-    algorithm: one of :data:`agents.config.ALGORITHMS`; read from the folder's ``run.json`` when not given.
+    model_dir
+        A model folder: ``model.zip``, ``config.yaml``, ``normalization.npz`` if the config normalises,
+        ``manifest.json``, and ``run.json`` unless ``algorithm`` is given.
+    algorithm
+        One of :data:`agents.config.ALGORITHMS`; read from the folder's ``run.json`` when not given.
+
+    Raises
+    ------
+    MissingFileError
+        Naming the file of the folder that is missing (:func:`agents.controllers.model_folder.read_model_folder`).
+    RunFolderError
+        Naming the file that is invalid, not the one its manifest records, or changed while it was loaded.
     """
 
     def __init__(self, model_dir: str | Path, algorithm: str | None = None) -> None:
@@ -241,46 +332,13 @@ class SB3Agent:
                 f"{folder.path}: the statistics' shape {self.stats.obs_mean.shape} does not fit the policy's "
                 f"observations {self.observation_space.shape}"
             )
-        self.max_step: float | None = None
-        env_kwargs = folder.config.env_kwargs
-        rate = env_kwargs.get("action_rate_limit_per_s")
-        if rate is not None:
-            period = env_kwargs.get("control_period_s", AtmoTetherConfig.control_period_s)
-            self.max_step = float(rate) * float(period)
+        self.max_step = policy_max_step(folder.config)
 
     def normalize(self, observation: NDArray) -> NDArray[np.float32]:
         """The observation as the policy saw it in training."""
         if self.stats is None:
             return np.asarray(observation, dtype=np.float32)
         return self.stats.normalize_obs(observation)
-
-    def predict(
-        self,
-        observation: NDArray,
-        state: Any = None,
-        episode_start: NDArray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray[np.float32], Any]:
-        """SB3's ``predict`` on raw AtmoTether-v0 observations (one (10,) or a batch (n, 10)); the actions
-        are slew-limited if the policy was trained so."""
-        action, state = self.predict_raw(observation, state, episode_start, deterministic)
-        if self.max_step is not None:
-            return slew_limited(action, observation, self.max_step), state
-        return action, state
-
-    def predict_raw(
-        self, observation: NDArray, state: Any = None, episode_start: NDArray | None = None, deterministic: bool = True
-    ) -> tuple[NDArray[np.float32], Any]:
-        """The policy's own actions on raw observations, before any slew limit (a residual policy's
-        corrections, :mod:`agents.controllers.residual`)."""
-        action, state = self.model.predict(
-            self.normalize(observation), state=state, episode_start=episode_start, deterministic=deterministic
-        )
-        return np.asarray(action, dtype=np.float32), state
-
-    def command(self, observation: NDArray) -> NDArray[np.float32]:
-        """The policy's deterministic lambda command before any slew limit, (..., 1)."""
-        return self.predict_raw(observation, deterministic=True)[0]
 
 
 def load_policy_agent(model_dir: str | Path, env: Any, algorithm: str | None = None) -> Any:

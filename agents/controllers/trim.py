@@ -1,6 +1,6 @@
 """The constant-trim baseline: lambda held at the equilibrium's lambda_eq, whatever happens.
 
-It is the score's zero: :func:`agents.workbench.scores.normalized_score` puts this policy at 0 and the
+It is the score's zero: :func:`agents.workbench.evaluation.normalized_score` puts this policy at 0 and the
 reference LQR at 100 on every suite, as offline-RL benchmarks normalise between a random and an expert policy.
 Holding the trim is what the plant does with no controller at all, so a score says how much of what the LQR
 adds a controller recovers.

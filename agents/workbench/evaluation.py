@@ -187,11 +187,28 @@ def episode_result(
 ) -> EpisodeResult:
     """The metrics of one finished episode (the module docstring's table), the one place they are computed.
 
-    :param total: the undiscounted return.
-    :param termination: why it terminated (:data:`tether_env.envs.kernels.REASONS`), "" if it was truncated.
-    :param series: ``time_s``, ``altitude_error_km``, ``theta_p_rad`` and ``tension_N`` at the reset and after
-        every step (steps + 1 values each).
-    :param lam: the applied lambda of every step (steps values).
+    Parameters
+    ----------
+    spec
+        The episode's spec (its suite, index, seed, scenario, options, and whether its series is recorded).
+    lam_eq
+        The equilibrium's lambda, from which the lambda integral is measured.
+    dt
+        The control period, s.
+    total
+        The undiscounted return.
+    termination
+        Why it terminated (:data:`tether_env.envs.kernels.REASONS`), "" if it was truncated.
+    series
+        ``time_s``, ``altitude_error_km``, ``theta_p_rad`` and ``tension_N`` at the reset and after every step
+        (steps + 1 values each).
+    lam
+        The applied lambda of every step (steps values).
+
+    Returns
+    -------
+    EpisodeResult
+        The metrics, with the time series (``series``) if ``spec.record``, else None there.
     """
     terminated = bool(termination)
     times, err = series["time_s"], series["altitude_error_km"]

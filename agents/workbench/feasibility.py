@@ -144,10 +144,25 @@ def optimise_correction(
 
     Parameters
     ----------
-    seed, options: the episode (``env.reset(seed=seed, options=options)``).
-    env_kwargs: keywords of ``gym.make("AtmoTether-v0")``, e.g. ``{"thrust_law": "held"}``.
-    n_knots: the correction's knots, evenly spaced over the episode, >= 2.
-    max_evaluations: episodes the optimiser may run, >= 1 (each is a whole episode: about 0.5 s).
+    seed, options
+        The episode (``env.reset(seed=seed, options=options)``).
+    env_kwargs
+        Keywords of ``gym.make("AtmoTether-v0")``, e.g. ``{"thrust_law": "held"}``.
+    n_knots
+        The correction's knots, evenly spaced over the episode, in [2, 200].
+    max_evaluations
+        Episodes the optimiser may run, in [1, 1e6] (each is a whole episode; the time one takes: docs/orbit.md).
+
+    Returns
+    -------
+    FeasibilityResult
+        The reference and the optimised episode, the knots and the correction found, their objectives, the
+        evaluations run and the wall-clock time.
+
+    Raises
+    ------
+    ValueError
+        If ``n_knots`` or ``max_evaluations`` is outside its range.
     """
     check_range("n_knots", n_knots, 2, 200)
     check_range("max_evaluations", max_evaluations, 1, 1e6)

@@ -53,9 +53,19 @@ LEARNED = TRAINED
 def policy_gain(agent: Any, lam_eq: float) -> dict[str, Any]:
     """``K`` (7,), SI, the sensitivity to the previous lambda, and the offset from trim at the equilibrium.
 
-    :param agent: anything with ``command(obs)``, the agent's whole command before its slew limit (for a
-        residual agent the LQR's command plus the scaled correction).
-    :param lam_eq: the equilibrium's lambda (the previous lambda of the observation).
+    Parameters
+    ----------
+    agent
+        Anything with ``command(obs)``, the agent's whole command before its slew limit (for a residual agent
+        the LQR's command plus the scaled correction).
+    lam_eq
+        The equilibrium's lambda (the previous lambda of the observation).
+
+    Returns
+    -------
+    dict[str, Any]
+        ``{"K": list of 7 floats, "previous_lambda_gain": float, "offset_from_trim": float}``, by central
+        differences of step :data:`FD_STEP` about the equilibrium's observation (bulge phase 0).
     """
     base = np.zeros(N_OBS)
     base[COS_PSI] = 1.0  # bulge phase 0
@@ -105,8 +115,12 @@ def model_folder(name: str) -> Path:
 def check_policies(names: Sequence[str]) -> list[Path]:
     """The model folders of the learned agents ``names``, each checked complete (:func:`read_model_folder`).
 
-    :raises ValueError: for the LQR, an unknown name, or two agents with one label
-        (:class:`agents.cli.MissingFileError` for an incomplete folder).
+    Raises
+    ------
+    ValueError
+        For the LQR, an unknown name, or two agents with one label.
+    MissingFileError
+        For an incomplete folder (:class:`agents.errors.MissingFileError`, naming the file).
     """
     labels = [agent_label(name) for name in names]
     if not labels or len(set(labels)) != len(labels) or REFERENCE in labels:
@@ -121,9 +135,23 @@ def compare_policies(names: Sequence[str], lqr_episodes: int = 100) -> dict[str,
     """The gains of the LQR agent, of each learned agent in ``names`` and of the paper's continuous LQR, the
     linear closed loops, and the LQR's mean return on ``lqr_episodes`` nominal episodes.
 
-    :param names: learned agents: those of :data:`LEARNED` or ``LABEL=MODEL_DIR``, each with its own label.
-    :return: ``{"lqr_nominal_mean_return", "gains": {label: ...}, "state", "learning_curves": {label: ...}}``;
-        the learning curves are arrays (:func:`agents.workbench.runs.read_learning_curve`), left out of the JSON.
+    Parameters
+    ----------
+    names
+        Learned agents: those of :data:`LEARNED` or ``LABEL=MODEL_DIR``, each with its own label.
+    lqr_episodes
+        Nominal episodes of the LQR's mean return.
+
+    Returns
+    -------
+    dict[str, Any]
+        ``{"lqr_nominal_mean_return", "gains": {label: ...}, "state", "learning_curves": {label: ...}}``; the
+        learning curves are arrays (:func:`agents.workbench.runs.read_learning_curve`), left out of the JSON.
+
+    Raises
+    ------
+    ValueError
+        As :func:`check_policies` (and MissingFileError for an incomplete folder).
     """
     folders = check_policies(names)
     labels = [agent_label(name) for name in names]

@@ -91,7 +91,7 @@ def plot_paper(episodes: Sequence[EpisodeResult], out: Path) -> list[str]:
 
 
 def _fmt(value: Any) -> str:
-    """A number as every table prints it: thousands with separators and no decimals (15,228), smaller ones
+    """A number as every table prints it: thousands with separators and no decimals (12,345), smaller ones
     with four significant digits."""
     if isinstance(value, float):
         if value != value:
@@ -248,7 +248,19 @@ def _orbit_markdown(per_agent: dict[str, dict[str, Any]]) -> list[str]:
 def write_evaluation(evaluation: Evaluation, out: Path, command: str = "") -> list[str]:
     """Write every file of ``evaluation`` into the folder ``out`` (which must exist); the figures' names.
 
-    :param command: the command line that made it, for ``results.md`` and ``run.json``.
+    Parameters
+    ----------
+    evaluation
+        The evaluation to write.
+    out
+        The folder, which must exist; files of the same names are replaced.
+    command
+        The command line that made it, for ``results.md`` and ``run.json``.
+
+    Returns
+    -------
+    list[str]
+        The names of the figures written.
     """
     plan, episodes, results = evaluation.plan, evaluation.episodes, evaluation.results
     (out / "results.json").write_text(json.dumps(results, indent=1))

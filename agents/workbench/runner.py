@@ -8,7 +8,7 @@
     evaluation = run_evaluation(plan)
     evaluation.results["nominal"]["ppo"]["paired_return_difference_vs_lqr"]
 
-The episodes (:func:`agents.workbench.evaluation.suite_episodes`) are grouped by their environment keywords and cut
+The episodes (:func:`agents.workbench.suites.suite_episodes`) are grouped by their environment keywords and cut
 into chunks of at most :data:`agents.workbench.evaluation.BATCH_SIZE` consecutive episodes, whatever the number of
 workers; each chunk is one task, run by one process as one batch (:func:`agents.workbench.evaluation.run_episodes`).
 The chunks and their batches are the same for any number of workers, so the results do not depend on it.
@@ -61,9 +61,17 @@ class EvaluationPlan:
 class Evaluation:
     """What a plan gave: every episode's metrics (in suite, agent, episode order) and the aggregates.
 
-    :param results: ``{suite: {label: metrics}}`` (:func:`agents.workbench.evaluation.aggregate`, plus
+    Attributes
+    ----------
+    plan
+        The plan it ran.
+    episodes
+        Every episode's metrics, in suite, agent, episode order.
+    results
+        ``{suite: {label: metrics}}`` (:func:`agents.workbench.evaluation.aggregate`, plus
         ``paired_return_difference_vs_lqr`` for every agent but the LQR when it was evaluated).
-    :param elapsed_s: wall-clock seconds of the episodes.
+    elapsed_s
+        Wall-clock seconds of the episodes.
     """
 
     plan: EvaluationPlan
@@ -87,17 +95,37 @@ def plan_evaluation(
     Every agent is built once on an environment made with ``tether_length_km`` and ``thrust_law``, so that a
     bad environment keyword, agent name or model folder fails here, before a worker starts.
 
-    :param agents: names of :data:`agents.controllers.registry.AGENT_SPECS` or ``LABEL=MODEL_DIR``, each with its own
-    label.
-    :param suites: names of :data:`agents.workbench.suites.SUITE_SPECS`.
-    :param seed: the master seed of the suites' episodes (an integer >= 0).
-    :param n_episodes: episodes per random suite (default: the suite's own).
-    :param tether_length_km: tether length of the random suites (default: the environment's).
-    :param thrust_law: the orbiter's thrust law in the random suites (default: the environment's).
-    :param workers: processes to spread the episodes over (>= 1).
-    :param anchors: add the reference (the LQR) and the baseline (trim) if they are not named, so that every
-        agent is paired with the LQR and has a normalised score.
-    :raises ValueError: naming what is wrong (:class:`agents.cli.MissingFileError` for a missing model).
+    Parameters
+    ----------
+    agents
+        Names of :data:`agents.controllers.registry.AGENT_SPECS` or ``LABEL=MODEL_DIR``, each with its own label.
+    suites
+        Names of :data:`agents.workbench.suites.SUITE_SPECS`.
+    seed
+        The master seed of the suites' episodes (an integer >= 0).
+    n_episodes
+        Episodes per random suite (default: the suite's own).
+    tether_length_km
+        Tether length of the random suites (default: the environment's).
+    workers
+        Processes to spread the episodes over (>= 1).
+    thrust_law
+        The orbiter's thrust law in the random suites (default: the environment's).
+    anchors
+        Add the reference (the LQR) and the baseline (trim) if they are not named, so that every agent is
+        paired with the LQR and has a normalised score.
+
+    Returns
+    -------
+    EvaluationPlan
+        The checked plan, its episodes listed.
+
+    Raises
+    ------
+    ValueError
+        Naming what is wrong.
+    MissingFileError
+        For a missing model (:class:`agents.errors.MissingFileError`).
     """
     if not agents:
         raise ValueError("agents = []: name at least one agent")
@@ -191,7 +219,17 @@ def summarize(
 def run_evaluation(plan: EvaluationPlan, progress: bool = True) -> Evaluation:
     """Run every agent of ``plan`` on every episode, on ``plan.workers`` processes (one: in this one).
 
-    :param progress: show a progress bar of the episodes.
+    Parameters
+    ----------
+    plan
+        The checked evaluation (:func:`plan_evaluation`).
+    progress
+        Show a progress bar of the episodes.
+
+    Returns
+    -------
+    Evaluation
+        Every episode's metrics and the aggregates.
     """
     tasks = _tasks(plan)
     start = time.time()

@@ -316,11 +316,28 @@ def load_checkpoint(
     A checkpoint that does not load (a truncated or corrupt file) is logged, its marker renamed to
     ``checkpoint_<N>.json.unreadable`` so that it is not tried again, and the one before it is tried.
 
-    :param algorithm: the SB3 class.
-    :param venv: the training environments, not yet normalised.
-    :param normalize: whether the run normalises (its checkpoints then hold statistics).
-    :param load_kwargs: passed to ``algorithm.load``.
-    :return: the model and the checkpoint it came from.
+    Parameters
+    ----------
+    run
+        The run folder.
+    algorithm
+        The SB3 class.
+    venv
+        The training environments, not yet normalised.
+    normalize
+        Whether the run normalises (its checkpoints then hold statistics).
+    **load_kwargs
+        Passed to ``algorithm.load``.
+
+    Returns
+    -------
+    tuple[Any, Checkpoint]
+        The model and the checkpoint it came from.
+
+    Raises
+    ------
+    RunFolderError
+        If ``run`` has no checkpoint, or none of them loads (naming each and why).
     """
     failures = []
     for ckpt in checkpoints(run):

@@ -70,15 +70,24 @@ IQM_PROPORTION = 0.25
 class SeedRun:
     """One finished training run (a complete model folder, :mod:`agents.workbench.runs`) of a config.
 
-    :param path: the run folder.
-    :param config: the config's stem (``ppo_residual``), the group it belongs to.
-    :param algorithm: the SB3 algorithm.
-    :param seed: the training seed.
-    :param timesteps: environment steps trained.
-    :param wall_s: training wall-clock seconds.
-    :param validation_score: mean of the last ``last`` training-time evaluations
-        (:func:`agents.workbench.shipping.validation_score`).
-    :param train_config: the run's validated config.
+    Attributes
+    ----------
+    path
+        The run folder.
+    config
+        The config's stem (``ppo_residual``), the group it belongs to.
+    algorithm
+        The SB3 algorithm.
+    seed
+        The training seed.
+    timesteps
+        Environment steps trained.
+    wall_s
+        Training wall-clock seconds.
+    validation_score
+        Mean of the last ``last`` training-time evaluations (:func:`agents.workbench.shipping.validation_score`).
+    train_config
+        The run's validated config.
     """
 
     path: Path
@@ -105,8 +114,22 @@ def read_seed_runs(paths: Sequence[str | Path], last: int = 10) -> list[SeedRun]
     """The finished runs ``paths``, checked: each complete (an unfinished one, without ``model.zip``, is refused
     with every incomplete folder named), each (config, seed) once, each config of one algorithm.
 
-    :param last: training-time evaluations averaged into the validation score.
-    :raises UserError: naming the folders at fault.
+    Parameters
+    ----------
+    paths
+        The run folders, at least one.
+    last
+        Training-time evaluations averaged into the validation score.
+
+    Returns
+    -------
+    list[SeedRun]
+        The runs, in the order of ``paths``.
+
+    Raises
+    ------
+    UserError
+        Naming the folders at fault.
     """
     if not paths:
         raise UserError("name at least one run folder")
@@ -207,22 +230,12 @@ def minutes_to_reach(curve: Mapping[str, NDArray], level: float, window: int = R
 
 
 def lqr_training_return(cfg: TrainConfig, n_episodes: int = LQR_LINE_EPISODES) -> float:
-    """The LQR agent's mean return on ``cfg``'s training distribution: ``n_episodes`` episodes of the batched
-    environment with the config's ``env_kwargs``, seeded as training-time evaluations of training seed 0 are
-    (``agents.workbench.training.EVAL_SEED_OFFSET``), returns as ``VecMonitor`` counts them (the task's, no shaping)."""
-    from stable_baselines3.common.evaluation import evaluate_policy
-    from stable_baselines3.common.vec_env import VecMonitor
+    """The LQR agent's mean return on ``cfg``'s training distribution: the first ``n_episodes`` evaluation
+    episodes of a run of training seed 0 (:func:`agents.workbench.training_evaluation.training_episodes`), the
+    task's own reward, on the batched harness, as training-time evaluations play them."""
+    from agents.workbench.training_evaluation import PairedEvaluator
 
-    from agents.controllers.lqr import LQRAgent
-    from agents.workbench.training import EVAL_ENVS, EVAL_SEED_OFFSET
-    from tether_env.envs.sb3 import AtmoTetherSB3VecEnv
-
-    venv = VecMonitor(AtmoTetherSB3VecEnv(min(EVAL_ENVS, n_episodes), **cfg.env_kwargs))
-    venv.seed(EVAL_SEED_OFFSET)
-    lqr = LQRAgent(venv.get_attr("task", indices=[0])[0])
-    returns, _ = evaluate_policy(lqr, venv, n_eval_episodes=n_episodes, deterministic=True, return_episode_rewards=True)
-    venv.close()
-    return float(np.mean(returns))
+    return float(PairedEvaluator(cfg, 0, n_episodes).reference_record()["lqr_mean_return"])
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -232,8 +245,13 @@ def lqr_training_return(cfg: TrainConfig, n_episodes: int = LQR_LINE_EPISODES) -
 def seed_rows(runs: Sequence[SeedRun], results: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]:
     """One row per run: its training (steps, wall-clock, validation score) and its suite results.
 
-    :param results: ``{label: metrics}`` of one suite (:attr:`agents.workbench.runner.Evaluation.results`), with the LQR
-        among them so that every run has ``paired_return_difference_vs_lqr``.
+    Parameters
+    ----------
+    runs
+        The runs (:func:`read_seed_runs`).
+    results
+        ``{label: metrics}`` of one suite (:attr:`agents.workbench.runner.Evaluation.results`), with the LQR among
+        them so that every run has ``paired_return_difference_vs_lqr``.
     """
     rows = []
     for run in runs:
@@ -270,11 +288,18 @@ def config_summary(
     with its bootstrap interval across seeds, the seed :func:`agents.workbench.shipping.choose_run` ships, and the LQR's
     levels.
 
-    :param rows: :func:`seed_rows`.
-    :param shipped: ``{config: {"seed", "run", "validation_score"}}``, the runs :func:`choose_run` picks.
-    :param lqr: the LQR's metrics on the suite.
-    :param lqr_training: ``{config: the LQR's mean return on its training distribution}`` (NaN: not measured).
-    :param curves: ``{run folder: learning curve}``, for the minutes each seed took to reach the LQR's level.
+    Parameters
+    ----------
+    rows
+        :func:`seed_rows`.
+    shipped
+        ``{config: {"seed", "run", "validation_score"}}``, the runs :func:`choose_run` picks.
+    lqr
+        The LQR's metrics on the suite.
+    lqr_training
+        ``{config: the LQR's mean return on its training distribution}`` (NaN: not measured).
+    curves
+        ``{run folder: learning curve}``, for the minutes each seed took to reach the LQR's level.
     """
     out: dict[str, dict[str, Any]] = {}
     for config in dict.fromkeys(row["config"] for row in rows):
@@ -318,16 +343,32 @@ def seeds_report(
 ) -> dict[str, Any]:
     """Evaluate every run beside the LQR on ``suite`` and summarise per config.
 
-    :param runs: :func:`read_seed_runs`.
-    :param n_episodes: episodes of the suite (default: its own).
-    :param seed: the suite's master seed.
-    :param workers: processes of the runner.
-    :param last: training-time evaluations :func:`choose_run` averages.
-    :param lqr_episodes: episodes of the LQR's line on each config's training distribution; 0 leaves it out
-        (the figure then draws the LQR's suite mean).
-    :return: ``{"suite", "seed", "n_episodes", "runs": rows, "configs": summaries, "lqr": metrics,
-        "elapsed_s", "episodes": per-episode results, "learning_curves": {run folder: arrays}}``; the last two
-        are left out of ``seeds.json`` (:func:`write_seeds`).
+    Parameters
+    ----------
+    runs
+        :func:`read_seed_runs`.
+    suite
+        The suite (a name of :data:`agents.workbench.suites.SUITE_SPECS`).
+    n_episodes
+        Episodes of the suite (default: its own).
+    seed
+        The suite's master seed.
+    workers
+        Processes of the runner.
+    last
+        Training-time evaluations :func:`choose_run` averages.
+    lqr_episodes
+        Episodes of the LQR's line on each config's training distribution; 0 leaves it out (the figure then
+        draws the LQR's suite mean).
+    progress
+        Show a progress bar of the episodes.
+
+    Returns
+    -------
+    dict[str, Any]
+        ``{"suite", "seed", "n_episodes", "runs": rows, "configs": summaries, "lqr": metrics, "elapsed_s",
+        "episodes": per-episode results, "learning_curves": {run folder: arrays}}``; the last two are left out
+        of ``seeds.json`` (:func:`write_seeds`).
     """
     from agents.workbench.runner import plan_evaluation, run_evaluation
 

@@ -17,8 +17,8 @@ class TrainSettings:
     :param checkpoint_freq: environment steps between checkpoints (>= 1).
     """
 
-    eval_freq: int = 50_000
-    eval_episodes: int = 8
+    eval_freq: int = 100_000
+    eval_episodes: int = 32
     checkpoint_freq: int = 500_000
 
     def __post_init__(self) -> None:

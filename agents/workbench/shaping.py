@@ -41,12 +41,17 @@ class PotentialShaping(VecEnvWrapper):
 
     Parameters
     ----------
-    venv: the environments, observations not yet normalised.
-    altitude: ``w_h``, the altitude term's potential at zero error, reward units (>= 0).
-    plate: ``w_p``, the plate term's potential at rest, reward units (>= 0).
-    gamma: the learner's discount factor, in (0, 1].
-    max_error_km: the altitude error where the altitude term reaches 0, km; None: the environment's
-        termination bound (``max_altitude_error_km``).
+    venv
+        The environments, observations not yet normalised.
+    altitude
+        ``w_h``, the altitude term's potential at zero error, reward units (>= 0).
+    plate
+        ``w_p``, the plate term's potential at rest, reward units (>= 0).
+    gamma
+        The learner's discount factor, in (0, 1].
+    max_error_km
+        The altitude error where the altitude term reaches 0, km; None: the environment's termination bound
+        (``max_altitude_error_km``).
     """
 
     def __init__(

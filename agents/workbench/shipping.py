@@ -168,12 +168,30 @@ def ship(
 ) -> Comparison | None:
     """Copy the model folder ``run`` to ``target`` through a checked staging folder.
 
-    :param run: the run (a model folder that is what its manifest says).
-    :param target: where it is shipped (:func:`shipped_folder`).
-    :param steps: steps the staged model runs on AtmoTether-v0 (:func:`check_model`).
-    :param force: replace a model already shipped in ``target``; without it that is a :class:`UserError`.
-    :param compare_episodes: paired episodes of the comparison with the model replaced (>= 2).
-    :return: the comparison with the model replaced, or None when ``target`` held none.
+    Parameters
+    ----------
+    run
+        The run (a model folder that is what its manifest says).
+    target
+        Where it is shipped (:func:`shipped_folder`).
+    steps
+        Steps the staged model runs on AtmoTether-v0 (:func:`check_model`).
+    force
+        Replace a model already shipped in ``target``; without it that is a :class:`UserError`.
+    compare_episodes
+        Paired episodes of the comparison with the model replaced (>= 2).
+
+    Returns
+    -------
+    Comparison | None
+        The comparison with the model replaced, or None when ``target`` held none.
+
+    Raises
+    ------
+    UserError
+        If ``target`` holds a model and ``force`` is not given, or the staged model fails :func:`check_model`
+        (nothing is shipped then); :class:`~agents.errors.MissingFileError` or
+        :class:`~agents.errors.RunFolderError` (both a :class:`UserError`) naming the file of ``run`` at fault.
     """
     folder = read_model_folder(run)
     if target.exists() and not force:
@@ -212,10 +230,23 @@ def choose_run(runs: Sequence[Path], last: int = 10) -> tuple[Path, str, dict[Pa
     """The best of ``runs`` (complete model folders of one config: one config stem and one algorithm) by
     :func:`validation_score`, the training-time evaluations only.
 
-    :param last: evaluations averaged to choose among several runs.
-    :return: the run chosen, the runs' config stem, and every run's score.
-    :raises UserError: for an incomplete folder (naming the file), or runs of several configs (naming each
-        run's config stem and algorithm).
+    Parameters
+    ----------
+    runs
+        The model folders to choose among.
+    last
+        Evaluations averaged to choose among several runs.
+
+    Returns
+    -------
+    tuple[Path, str, dict[Path, float]]
+        The run chosen, the runs' config stem, and every run's score.
+
+    Raises
+    ------
+    UserError
+        For an incomplete folder (naming the file), or runs of several configs (naming each run's config stem
+        and algorithm).
     """
     folders = [read_model_folder(run) for run in runs]  # each complete, or an error naming the file
     kinds = {Path(run): (config_stem(Path(run)), folder.algorithm) for run, folder in zip(runs, folders, strict=True)}

@@ -208,7 +208,7 @@ def expand_suites(suite: str) -> tuple[str, ...]:
 
 
 def suite_spec(name: str) -> SuiteSpec:
-    """The registered suite ``name``; a :class:`UserError` naming the registered ones otherwise."""
+    """The registered suite ``name``; a :class:`~agents.errors.UserError` naming the registered ones otherwise."""
     if name not in SUITE_SPECS:
         raise UnknownNameError(f"suite = {name!r} is not one of {(*SUITE_SPECS, ALL)}")
     return SUITE_SPECS[name]

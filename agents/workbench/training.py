@@ -48,15 +48,15 @@ from agents.config import POLICIES, SHAPING, ConfigError, TrainConfig, algorithm
 from agents.controllers import model_folder
 from agents.controllers.residual import zero_initial_correction
 from agents.errors import MissingFileError
-from agents.workbench import runs
+from agents.workbench import expert, runs
 from agents.workbench.settings import TrainSettings
+from agents.workbench.training_evaluation import PairedEvaluator
 from tether_env.envs.sb3 import AtmoTetherSB3VecEnv, check_seed
 from tether_env.provenance import git_commit, package_versions
 
 log = logging.getLogger(__name__)
 
-EVAL_ENVS = 4
-EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes never share seeds with training ones
+EVAL_ENVS = 4  # the hyperparameter study's objective (agents.workbench.tuning) evaluates on a VecEnv of these
 TORCH_THREADS = 1
 
 
@@ -101,28 +101,32 @@ def evaluate_model(model: Any, eval_env: VecEnv, episodes: int) -> tuple[list[fl
 
 
 class _Evaluation(BaseCallback):
-    """Evaluates every ``every`` calls (``n_calls`` continues from the steps already done), records the
+    """Evaluates every ``every`` calls (``n_calls`` continues from the steps already done) on the run's fixed
+    episodes paired with the LQR (:class:`~agents.workbench.training_evaluation.PairedEvaluator`), records the
     history, saves a new best model and calls ``on_evaluation(timesteps, mean return)`` if given;
     :meth:`evaluate` can also be called after ``learn``."""
 
     def __init__(
         self,
         run: Path,
-        eval_env: VecEnv,
+        evaluator: PairedEvaluator,
         every: int,
-        episodes: int,
         history: runs.EvaluationHistory,
         best: float,
         clock: _Clock,
         on_evaluation: Callable[[int, float], None] | None = None,
     ) -> None:
         super().__init__()
-        self.run, self.eval_env, self.every, self.episodes = run, eval_env, every, episodes
+        self.run, self.evaluator, self.every = run, evaluator, every
         self.history, self.best, self.clock = history, best, clock
         self.on_evaluation = on_evaluation
 
     def _init_callback(self) -> None:
         self.n_calls = self.model.num_timesteps // self.training_env.num_envs
+
+    def _on_training_start(self) -> None:
+        if self.model.num_timesteps == 0:  # where the curve starts: the untrained (or expert-initialised) policy
+            self.evaluate()
 
     def _on_step(self) -> bool:
         if self.n_calls % self.every == 0:
@@ -130,21 +134,34 @@ class _Evaluation(BaseCallback):
         return True
 
     def evaluate(self) -> None:
-        """One evaluation of the current policy (:func:`evaluate_model`)."""
-        rewards, lengths = evaluate_model(self.model, self.eval_env, self.episodes)
+        """One evaluation of the current policy."""
+        results = self.evaluator.evaluate(self.model)
+        paired = self.evaluator.summary(results)
         steps = self.model.num_timesteps
-        self.history.append(steps, self.clock.elapsed(), rewards, lengths)
+        returns, lengths = [r.episode_return for r in results], [r.steps for r in results]
+        self.history.append(steps, self.clock.elapsed(), returns, lengths)
         self.history.save(self.run)
-        mean = float(np.mean(rewards))
-        self.logger.record("eval/mean_reward", mean)
-        self.logger.record("eval/mean_ep_length", float(np.mean(lengths)))
-        self.logger.record("time/total_timesteps", steps, exclude="tensorboard")
-        self.logger.dump(steps)
-        if mean > self.best:
-            self.best = mean
-            runs.save_best(self.model, self.run, steps, mean)
+        if steps > 0:  # SB3's logger has nothing of its own before the first rollout (the curve has the start)
+            self.logger.record("eval/mean_reward", paired.mean_return)
+            self.logger.record("eval/success_rate", paired.success_rate)
+            self.logger.record("eval/paired_vs_lqr", paired.paired_difference)
+            self.logger.record("eval/mean_ep_length", float(np.mean(lengths)))
+            self.logger.record("time/total_timesteps", steps, exclude="tensorboard")
+            self.logger.dump(steps)
+        log.info(
+            "evaluation at %d steps (%.0f s): return %.0f, success %.0f%%; paired vs the LQR %+.0f [%+.0f, %+.0f]",
+            steps,
+            self.clock.elapsed(),
+            paired.mean_return,
+            100 * paired.success_rate,
+            paired.paired_difference,
+            *paired.paired_ci95,
+        )
+        if paired.mean_return > self.best:  # the same episodes every time: the best paired difference too
+            self.best = paired.mean_return
+            runs.save_best(self.model, self.run, steps, paired.mean_return)
         if self.on_evaluation is not None:
-            self.on_evaluation(steps, mean)
+            self.on_evaluation(steps, paired.mean_return)
 
 
 _HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -200,8 +217,9 @@ def _learn(
     model: Any,
     cfg: TrainConfig,
     run: Path,
+    seed: int,
     settings: TrainSettings,
-    eval_env: VecEnv,
+    evaluator: PairedEvaluator,
     history: runs.EvaluationHistory,
     clock: _Clock,
     steps: int,
@@ -213,15 +231,16 @@ def _learn(
     new = model.num_timesteps == 0
     evaluation = _Evaluation(
         run,
-        eval_env,
+        evaluator,
         max(1, settings.eval_freq // cfg.n_envs),
-        settings.eval_episodes,
         history,
         runs.best_return(run),
         clock,
         on_evaluation,
     )
-    callbacks = CallbackList([evaluation, _Checkpoints(run, settings.checkpoint_freq, clock)])
+    callbacks = CallbackList(
+        [*expert.callbacks(cfg, run, seed), evaluation, _Checkpoints(run, settings.checkpoint_freq, clock)]
+    )
 
     def record() -> None:
         info = model_folder.read_info(run)
@@ -272,14 +291,23 @@ def build_model(cfg: TrainConfig, venv: VecEnv, seed: int, tensorboard_log: str 
     return model
 
 
-def _new_model(cfg: TrainConfig, run: Path, seed: int) -> tuple[Any, VecEnv]:
+def _new_model(cfg: TrainConfig, run: Path, seed: int) -> Any:
     """An untrained model of ``cfg`` on fresh training environments seeded with ``seed``, logging into ``run``'s
-    TensorBoard folder, and its evaluation environment: the same calls in the same order for a new run and a
-    restarted one, so that both learn the same."""
+    TensorBoard folder: the same calls in the same order for a new run and a restarted one, so that both learn
+    the same."""
     torch.set_num_threads(TORCH_THREADS)
     venv = make_env(cfg, cfg.n_envs, seed, training=True)
-    eval_env = make_env(cfg, EVAL_ENVS, seed + EVAL_SEED_OFFSET, training=False)
-    return build_model(cfg, venv, seed, str(run / runs.TENSORBOARD)), eval_env
+    return build_model(cfg, venv, seed, str(run / runs.TENSORBOARD))
+
+
+def _initialize(model: Any, cfg: TrainConfig, run: Path, seed: int, info: dict[str, Any]) -> None:
+    """The config's expert initialisation of the new ``model`` (:mod:`agents.workbench.expert`), recorded in
+    ``info``; nothing without one."""
+    if cfg.expert is None:
+        return
+    collect = make_env(cfg, cfg.n_envs, seed + expert.EXPERT_SEED_OFFSET, training=True, normalize=False)
+    info["expert_init"] = expert.initialize(model, cfg, collect, seed, run)
+    runs.write_info(run, info)
 
 
 def _log_budget(cfg: TrainConfig, done: int, steps: int) -> None:
@@ -292,6 +320,22 @@ def _log_budget(cfg: TrainConfig, done: int, steps: int) -> None:
         cfg.rollout_text,
         cfg.n_timesteps,
     )
+
+
+def _evaluator(
+    cfg: TrainConfig, seed: int, settings: TrainSettings, run: Path, info: dict[str, Any]
+) -> PairedEvaluator:
+    """The run's paired evaluator, the LQR's results on its episodes recorded in ``info`` (``run.json``)."""
+    evaluator = PairedEvaluator(cfg, seed, settings.eval_episodes)
+    info["evaluation_reference"] = evaluator.reference_record()
+    runs.write_info(run, info)
+    log.info(
+        "evaluations: %d fixed episodes of the training distribution; the LQR on them: return %.0f, success %.0f%%",
+        settings.eval_episodes,
+        info["evaluation_reference"]["lqr_mean_return"],
+        100 * info["evaluation_reference"]["lqr_success_rate"],
+    )
+    return evaluator
 
 
 def start_run(
@@ -330,7 +374,7 @@ def start_run(
                 "with its own config and seed), or choose another --out or --seed"
             )
         raise errors.RunFolderError(f"{run} exists: continue it with --resume {run}, or choose another --out or --seed")
-    model, eval_env = _new_model(cfg, run, seed)
+    model = _new_model(cfg, run, seed)
     try:
         run.mkdir(parents=True)  # only now: everything above has been checked
     except FileExistsError:
@@ -354,16 +398,20 @@ def start_run(
                 **asdict(settings),
             }
             runs.write_info(run, info)
+            clock = _Clock()  # the expert initialisation's time is part of the run's
+            evaluator = _evaluator(cfg, seed, settings, run, info)
+            _initialize(model, cfg, run, seed, info)
             steps = cfg.timesteps_to_train(0)
             _log_budget(cfg, 0, steps)
             return _learn(
                 model,
                 cfg,
                 run,
+                seed,
                 settings,
-                eval_env,
+                evaluator,
                 runs.EvaluationHistory(),
-                _Clock(),
+                clock,
                 steps,
                 progress,
                 on_evaluation,
@@ -457,10 +505,10 @@ def resume_run(
             return _restart(run, cfg, info, own, command, progress)
         torch.set_num_threads(TORCH_THREADS)
         venv = make_env(cfg, cfg.n_envs, info["seed"], training=True, normalize=False)
-        eval_env = make_env(cfg, EVAL_ENVS, info["seed"] + EVAL_SEED_OFFSET, training=False)
         cls = algorithm_class(cfg.algorithm)
         tb = str(run / runs.TENSORBOARD)
         model, ckpt = runs.load_checkpoint(run, cls, venv, cfg.normalize is not None, tensorboard_log=tb)
+        expert.refreeze(model, cfg)
         steps = cfg.timesteps_to_train(ckpt.timesteps)
         more = cfg.n_timesteps - ckpt.timesteps
         if n_timesteps is not None and 0 < more < cfg.rollout_steps:
@@ -484,7 +532,9 @@ def resume_run(
             {"command": command, "from_timesteps": ckpt.timesteps, "git_commit": git_commit()}
         )
         runs.write_info(run, info)
-        return _learn(model, cfg, run, own, eval_env, history, _Clock(offset=ckpt.wall_s), steps, progress)
+        evaluator = _evaluator(cfg, info["seed"], own, run, info)
+        clock = _Clock(offset=ckpt.wall_s)
+        return _learn(model, cfg, run, info["seed"], own, evaluator, history, clock, steps, progress)
 
 
 def _restart(
@@ -499,7 +549,7 @@ def _restart(
         settings.checkpoint_freq,
         info["seed"],
     )
-    model, eval_env = _new_model(cfg, run, info["seed"])
+    model = _new_model(cfg, run, info["seed"])
     for name in _PARTIAL_OUTPUTS:
         path = run / name
         if path.is_dir():
@@ -514,6 +564,9 @@ def _restart(
         {"command": command, "from_timesteps": 0, "restarted": "no checkpoint", "git_commit": git_commit()}
     )
     runs.write_info(run, info)
+    clock = _Clock()
+    evaluator = _evaluator(cfg, info["seed"], settings, run, info)
+    _initialize(model, cfg, run, info["seed"], info)
     steps = cfg.timesteps_to_train(0)
     _log_budget(cfg, 0, steps)
-    return _learn(model, cfg, run, settings, eval_env, runs.EvaluationHistory(), _Clock(), steps, progress)
+    return _learn(model, cfg, run, info["seed"], settings, evaluator, runs.EvaluationHistory(), clock, steps, progress)

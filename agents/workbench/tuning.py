@@ -119,12 +119,20 @@ _DEFAULT_NET_ARCH = MappingProxyType({"ppo": [64, 64], "ppo_lstm": [64, 64], "sa
 class TuneSettings:
     """How each trial trains and is judged; the workers of a study must agree on all but the last two (checked).
 
-    :param trial_timesteps: steps per trial (training stops at the whole rollout nearest it, at least one).
-    :param evaluations: evaluations per trial, every ``trial_timesteps // evaluations`` steps (the last at the end).
-    :param eval_episodes: episodes per evaluation.
-    :param seed: the training seed of every trial and the sampler's seed.
-    :param startup_trials: trials sampled at random before TPE, and trials completed before pruning starts.
-    :param pruner: one of :data:`PRUNERS`.
+    Attributes
+    ----------
+    trial_timesteps
+        Steps per trial (training stops at the whole rollout nearest it, at least one).
+    evaluations
+        Evaluations per trial, every ``trial_timesteps // evaluations`` steps (the last at the end).
+    eval_episodes
+        Episodes per evaluation.
+    seed
+        The training seed of every trial and the sampler's seed.
+    startup_trials
+        Trials sampled at random before TPE, and trials completed before pruning starts.
+    pruner
+        One of :data:`PRUNERS`.
     """
 
     trial_timesteps: int
@@ -163,9 +171,17 @@ def _net_arch(arch: Any, width: int) -> list[int] | dict[str, list[int]]:
 def sample_overrides(trial: Trial, cfg: TrainConfig) -> dict[str, Any]:
     """Sample the search space of ``cfg``'s family; the config keys to change, as :func:`apply_overrides` takes them.
 
-    :param trial: the Optuna trial that samples.
-    :param cfg: the study's config (its schedules' forms, its ``net_arch`` depth, its wrappers).
-    :return: top-level keys with their new values; ``policy_kwargs``, ``normalize`` and ``vec_env_wrapper``
+    Parameters
+    ----------
+    trial
+        The Optuna trial that samples.
+    cfg
+        The study's config (its schedules' forms, its ``net_arch`` depth, its wrappers).
+
+    Returns
+    -------
+    dict[str, Any]
+        Top-level keys with their new values; ``policy_kwargs``, ``normalize`` and ``vec_env_wrapper``
         (``{wrapper: {keyword: value}}``) as mappings of the keys to change in them.
     """
     own = cfg.hyperparams
@@ -243,7 +259,7 @@ def format_policy_kwargs(policy_kwargs: Mapping[str, Any]) -> str:
 
 
 def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
-    """A copy of the config mapping ``raw`` (``{"AtmoTether-v0": {...}}``) with the keys of ``overrides``
+    """A copy of the config mapping ``raw`` (``{"AtmoTether-v0": {...}, ...}``) with the keys of ``overrides``
     (:func:`sample_overrides`) replaced; ``policy_kwargs`` stays a zoo string if it was one (or was absent)."""
     params = copy.deepcopy(dict(raw[ENV_ID]))
     for key, value in overrides.items():
@@ -265,7 +281,7 @@ def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, Any]) -> dic
             params[key] = changed
         else:
             params[key] = value
-    return {ENV_ID: params}
+    return {**copy.deepcopy(dict(raw)), ENV_ID: params}  # the config's other sections (expert_init) as they are
 
 
 def trial_config(raw: Mapping[str, Any], algorithm: str, overrides: Mapping[str, Any], timesteps: int) -> TrainConfig:
@@ -371,7 +387,23 @@ def open_storage(storage: str | None, study: str) -> BaseStorage:
     """The storage of ``--storage``: a database URL (an ``RDBStorage``), or a journal file (``JournalStorage``;
     by default ``tune/<study>.log``, its folder created).
 
-    :raises UserError: naming the flag and its value, for an unknown scheme or a database that cannot be opened.
+    Parameters
+    ----------
+    storage
+        The flag's value: a URL with a scheme of :data:`RDB_SCHEMES`, a journal file, or None.
+    study
+        The study's name, for the default journal file.
+
+    Returns
+    -------
+    BaseStorage
+        The storage.
+
+    Raises
+    ------
+    UserError
+        Naming the flag and its value, for an unknown scheme, a folder, a journal file or a database that cannot
+        be opened.
     """
     from optuna.storages import JournalStorage, RDBStorage
     from optuna.storages.journal import JournalFileBackend
@@ -418,8 +450,12 @@ class TrialSeededSampler(BaseSampler):
     """Optuna's ``TPESampler`` whose random numbers for each trial come from ``(seed, trial number)``: a fresh TPE
     sampler per trial (it keeps no state between trials but its random generator), seeded by :func:`trial_seed`.
 
-    :param seed: the study's seed.
-    :param tpe_kwargs: keywords of ``TPESampler`` (not ``seed``).
+    Parameters
+    ----------
+    seed
+        The study's seed.
+    **tpe_kwargs
+        Keywords of ``TPESampler`` (not ``seed``).
     """
 
     def __init__(self, seed: int, **tpe_kwargs: Any) -> None:
@@ -470,7 +506,8 @@ def fixed_evaluation(model: Any, cfg: TrainConfig, seed: int, episodes: int) -> 
     """The mean return of ``model`` on the same ``episodes`` episodes of ``cfg``'s training distribution for every
     trial: a fresh evaluation environment seeded with ``seed + EVAL_SEED_OFFSET``, the task's own reward, the
     training's observation statistics, deterministic actions."""
-    from agents.workbench.training import EVAL_ENVS, EVAL_SEED_OFFSET, evaluate_model, make_env
+    from agents.workbench.training import EVAL_ENVS, evaluate_model, make_env
+    from agents.workbench.training_evaluation import EVAL_SEED_OFFSET
 
     rewards, _ = evaluate_model(model, make_env(cfg, EVAL_ENVS, seed + EVAL_SEED_OFFSET, training=False), episodes)
     return float(np.mean(rewards))
@@ -499,11 +536,23 @@ def make_objective(
     """The objective of a study: sample, train with :func:`agents.workbench.training.start_run`, report, return
     :func:`fixed_evaluation` (NaN, which Optuna records as a failed trial, if training fails with a ``ValueError``).
 
-    :param raw: the study's config mapping (as read).
-    :param algorithm: its algorithm.
-    :param settings: how trials train and are judged.
-    :param command: the command line, for each run's ``run.json``.
-    :param config_path: the config file, for each run's ``run.json``.
+    Parameters
+    ----------
+    raw
+        The study's config mapping (as read).
+    algorithm
+        Its algorithm.
+    settings
+        How trials train and are judged.
+    command
+        The command line, for each run's ``run.json``.
+    config_path
+        The config file, for each run's ``run.json``.
+
+    Returns
+    -------
+    Callable[[Trial], float]
+        The objective, for ``Study.optimize``.
     """
     from agents.workbench.settings import TrainSettings
     from agents.workbench.training import start_run
@@ -627,7 +676,28 @@ def best_config(study: Study, raw: Mapping[str, Any]) -> tuple[FrozenTrial, dict
 def write_best_config(study: Study, raw: Mapping[str, Any], algorithm: str, path: Path, source: str) -> FrozenTrial:
     """Write the best trial's config to ``path`` (atomically, with a header saying where it came from); the trial.
 
-    :param source: the config file the study was made from.
+    Parameters
+    ----------
+    study
+        The study.
+    raw
+        The study's config mapping (as read), to which the best trial's overrides are applied.
+    algorithm
+        Its algorithm; the config written is checked to be a valid config of it.
+    path
+        Where the config goes (its folder created).
+    source
+        The config file the study was made from.
+
+    Returns
+    -------
+    FrozenTrial
+        The best trial.
+
+    Raises
+    ------
+    UserError
+        If the study has no completed trial.
     """
     best, config = best_config(study, raw)
     parse_config(copy.deepcopy(config), algorithm)  # what is written is a config that trains
@@ -661,17 +731,32 @@ def run_study(
 ) -> Study:
     """Run ``trials`` trials of this worker on the study ``study_name`` and write the best config.
 
-    :param config_path: the zoo-format config whose hyperparameters are tuned (validated first).
-    :param algorithm: its algorithm (:func:`agents.config.config_algorithm`).
-    :param trials: trials this worker runs (0: only write the best config of a study that exists; a study that
-        does not is a :class:`UserError`, and nothing is created).
-    :param study_name: the study to create or join.
-    :param settings: how trials train and are judged.
-    :param storage: a database URL or a journal file; by default ``tune/<study>.log``.
-    :param best_path: where the best config goes; by default ``tune/<study>_best.yaml``.
-    :param command: the command line, for the runs' ``run.json``.
-    :param progress: show a progress bar over the trials (on a terminal).
-    :return: the study.
+    Parameters
+    ----------
+    config_path
+        The zoo-format config whose hyperparameters are tuned (validated first).
+    algorithm
+        Its algorithm (:func:`agents.config.config_algorithm`).
+    trials
+        Trials this worker runs (0: only write the best config of a study that exists; a study that does not is
+        a :class:`UserError`, and nothing is created).
+    study_name
+        The study to create or join.
+    settings
+        How trials train and are judged.
+    storage
+        A database URL or a journal file; by default ``tune/<study>.log``.
+    best_path
+        Where the best config goes; by default ``tune/<study>_best.yaml``.
+    command
+        The command line, for the runs' ``run.json``.
+    progress
+        Show a progress bar over the trials (on a terminal).
+
+    Returns
+    -------
+    Study
+        The study.
     """
     import torch
     from tqdm import tqdm

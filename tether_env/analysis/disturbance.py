@@ -46,10 +46,12 @@ class BulgeRegulator:
 
     Attributes
     ----------
-    Pi: (7, 2) SI, ``x - x_eq = Pi w`` along the steady state, ``w = eps (cos psi, sin psi)``; its ``R_p``
-        row is zero.
-    Gamma: (2,) the input along it, ``lambda - lambda_eq = Gamma w``.
-    frequency: the exosystem's rate ``omega``, rad/s (the equilibrium's orbital rate).
+    Pi
+        (7, 2) SI, ``x - x_eq = Pi w`` along the steady state, ``w = eps (cos psi, sin psi)``; its ``R_p`` row is zero.
+    Gamma
+        (2,) the input along it, ``lambda - lambda_eq = Gamma w``.
+    frequency
+        The exosystem's rate ``omega``, rad/s (the equilibrium's orbital rate).
     """
 
     Pi: NDArray[np.float64]

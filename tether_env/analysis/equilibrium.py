@@ -42,11 +42,16 @@ class Equilibrium:
 
     Attributes
     ----------
-    model: the model it belongs to (bulge off: the equilibrium is that of the mean atmosphere).
-    lam: attachment point lambda.
-    x: state (8,), SI, with ``phi = 0``.
-    u: input (3,) ``[lambda, T_x, T_y]`` (N).
-    residual: max-norm of the scaled residual at the solution.
+    model
+        The model it belongs to (bulge off: the equilibrium is that of the mean atmosphere).
+    lam
+        Attachment point lambda.
+    x
+        State (8,), SI, with ``phi = 0``.
+    u
+        Input (3,) ``[lambda, T_x, T_y]`` (N).
+    residual
+        Max-norm of the scaled residual at the solution.
     """
 
     model: TetherModel
@@ -175,9 +180,11 @@ def solve_equilibrium(
 
     Raises
     ------
-    ValueError: ``lam`` outside [-1, 1].
-    EquilibriumError: the solver did not converge, or converged to a point that is not physical (probe below
-        the surface, a tether or probe flipped past 90 degrees). Use :func:`equilibrium_at` for a good start.
+    ValueError
+        If ``lam`` is outside [-1, 1].
+    EquilibriumError
+        If the solver did not converge, or converged to a point that is not physical (probe below the surface, a
+        tether or probe flipped past 90 degrees). Use :func:`equilibrium_at` for a good start.
     """
     check_range("lambda", lam, -1.0, 1.0)
     model = model.replace(bulge_amplitude=0.0)

@@ -33,11 +33,16 @@ class LinearModel:
 
     Attributes
     ----------
-    A: (7, 7) SI.
-    B: (7, 3) SI, columns lambda (-), T_x (N), T_y (N).
-    S: (7,) the state scales, ``x = diag(S) x_n``.
-    S_u: (3,) the input scales, ``u = diag(S_u) u_n``.
-    equilibrium: the point linearised about.
+    A
+        The state matrix (7, 7), SI.
+    B
+        The input matrix (7, 3), SI, columns lambda (-), T_x (N), T_y (N).
+    S
+        (7,) the state scales, ``x = diag(S) x_n``.
+    S_u
+        (3,) the input scales, ``u = diag(S_u) u_n``.
+    equilibrium
+        The point linearised about.
     """
 
     A: NDArray[np.float64]

@@ -8,7 +8,8 @@ thrust commanded at its equilibrium value; the plant's ``thrust_law`` decides wh
 (held, the paper's case, or its along-track part following the bulge).
 
 This design is stiff: its fastest closed-loop pole lies at a few hundred rad/s, so the nonlinear runs
-use continuous feedback inside an implicit integrator (LSODA by default; a two-orbit run takes 0.05-0.3 s).
+use continuous feedback inside an implicit integrator (LSODA by default; the time a two-orbit run takes is in
+docs/orbit.md).
 They stop at a slack tether, a flipped probe, a 40 km altitude error or a non-finite state and say which
 (:attr:`ClosedLoopRun.termination`): past a slack tether the model (a rigid rod) has no meaning and the
 solver would grind for minutes. Sampled at a practical control period the design is unstable; the
@@ -66,9 +67,12 @@ class LQRDesign:
 
     Attributes
     ----------
-    K: (7,) gain for the SI state deviation, ``delta_lambda = -K @ (x - x_eq)``.
-    K_n: (7,) the same gain for the normalised state.
-    closed_loop_eigenvalues: (7,) of ``A - B_lambda K``, 1/s.
+    K
+        (7,) gain for the SI state deviation, ``delta_lambda = -K @ (x - x_eq)``.
+    K_n
+        (7,) the same gain for the normalised state.
+    closed_loop_eigenvalues
+        The eigenvalues (7,) of ``A - B_lambda K``, 1/s.
     """
 
     K: NDArray[np.float64]
@@ -82,9 +86,12 @@ def design_lqr(lm: LinearModel, Q: Sequence[float] = PAPER_Q, R: float = PAPER_R
 
     Parameters
     ----------
-    lm: the linearisation to design for.
-    Q: the 7 diagonal state weights, normalised units.
-    R: the weight on lambda.
+    lm
+        The linearisation to design for.
+    Q
+        The 7 diagonal state weights, normalised units.
+    R
+        The weight on lambda.
     """
     Q = np.asarray(Q, dtype=float)
     if Q.shape != (N_LINEAR_STATE,) or np.any(Q < 0) or not np.all(np.isfinite(Q)):
@@ -113,14 +120,22 @@ class SampledDesign:
 
     Attributes
     ----------
-    K: (7,) the equivalent linear gain for the SI state deviation (no limits), ``delta_lambda = -K dx``.
-    control_period_s: the sampling period it was designed for, s.
-    closed_loop_eigenvalues: (7,) of the ZOH closed loop ``Phi - Gamma K`` on the linear model.
-    slow_poles: (5,) continuous poles of the slow design on the reduced model, 1/s.
-    K_slow: (5,) slow gain on the normalised slow states.
-    K_fast: (2,) plate gain on the normalised plate states' departure from quasi-static.
-    quasi_static: (2, 6) ``z_qs = quasi_static @ [x_slow, u_slow]``, the quasi-static plate states.
-    slow_limit: bound on the slow command ``|u_slow|``, which keeps authority for the plate loop.
+    K
+        (7,) the equivalent linear gain for the SI state deviation (no limits), ``delta_lambda = -K dx``.
+    control_period_s
+        The sampling period it was designed for, s.
+    closed_loop_eigenvalues
+        The eigenvalues (7,) of the ZOH closed loop ``Phi - Gamma K`` on the linear model.
+    slow_poles
+        (5,) continuous poles of the slow design on the reduced model, 1/s.
+    K_slow
+        (5,) slow gain on the normalised slow states.
+    K_fast
+        (2,) plate gain on the normalised plate states' departure from quasi-static.
+    quasi_static
+        (2, 6) ``z_qs = quasi_static @ [x_slow, u_slow]``, the quasi-static plate states.
+    slow_limit
+        Bound on the slow command ``|u_slow|``, which keeps authority for the plate loop.
     """
 
     K: NDArray[np.float64]
@@ -166,11 +181,16 @@ def design_two_time_scale(
 
     Parameters
     ----------
-    lm: the linearisation (normalised units are used inside).
-    control_period_s: the sampling period, s.
-    Q_slow, R_slow: weights of the slow LQR, on (R_p, theta_t, Rdot_p, phidot, thetadot_t) normalised.
-    plate_frequency, plate_damping: the closed-loop plate poles, rad/s and -.
-    slow_limit: bound on the slow part of the command, in units of lambda.
+    lm
+        The linearisation (normalised units are used inside).
+    control_period_s
+        The sampling period, s.
+    Q_slow, R_slow
+        Weights of the slow LQR, on (R_p, theta_t, Rdot_p, phidot, thetadot_t) normalised.
+    plate_frequency, plate_damping
+        The closed-loop plate poles, rad/s and -.
+    slow_limit
+        Bound on the slow part of the command, in units of lambda.
     """
     check_range("control_period_s", control_period_s, 0.0, low_open=True)
     check_range("plate_frequency", plate_frequency, 0.0, np.pi / control_period_s, low_open=True, high_open=True)
@@ -216,16 +236,20 @@ class ClosedLoopRun:
 
     Attributes
     ----------
-    t: (n,) s.
-    x: (n, 8) states, SI (the linear run fills phi by integrating phidot).
-    lam: (n,) lambda applied (saturated in the nonlinear run).
-    altitude_error_m: (n,) probe altitude minus the equilibrium's.
-    termination: "" when the run reached its end, else why it stopped (one of
+    t
+        (n,) times, s.
+    x
+        (n, 8) states, SI (the linear run fills phi by integrating phidot).
+    lam
+        (n,) lambda applied (saturated in the nonlinear run).
+    altitude_error_m
+        (n,) probe altitude minus the equilibrium's.
+    termination
+        "" when the run reached its end, else why it stopped (one of
         :data:`~tether_env.physics.termination.TERMINATION_REASONS`, the rules of
-        :mod:`tether_env.physics.termination`):
-        "slack_tether" (tension <= 0), "flipped_probe" (|theta_p| > pi/2), "altitude_error" (|dh| beyond
-        the bound) or "non_finite" (the state or its derivative left the finite numbers). The last sample
-        is then the state where it stopped, at ``t[-1]``.
+        :mod:`tether_env.physics.termination`): "slack_tether" (tension <= 0), "flipped_probe" (|theta_p| > pi/2),
+        "altitude_error" (|dh| beyond the bound) or "non_finite" (the state or its derivative left the finite numbers).
+        The last sample is then the state where it stopped, at ``t[-1]``.
     """
 
     t: NDArray[np.float64]
@@ -282,19 +306,29 @@ def simulate_nonlinear(
 
     Parameters
     ----------
-    design: the gain and its equilibrium (``x_eq``, ``lambda_eq``, the held thrust ``T_x, T_y``).
-    x0: (8,) the initial state, SI.
-    duration_s: length of the run, s.
-    plant: the model integrated (a bulge, another thrust law, ...); the design's own model if None.
-    n_points: samples on the uniform grid over ``[0, duration_s]`` (fewer if the run stops early).
-    method: the ``solve_ivp`` method.
-    rtol: its relative tolerance (the absolute one is scaled per state by :func:`simulate_ivp`).
-    max_altitude_error_m: the altitude-error bound, m (the environment's 40 km by default).
+    design
+        The gain and its equilibrium (``x_eq``, ``lambda_eq``, the held thrust ``T_x, T_y``).
+    x0
+        (8,) the initial state, SI.
+    duration_s
+        Length of the run, s.
+    plant
+        The model integrated (a bulge, another thrust law, ...); the design's own model if None.
+    n_points
+        Samples on the uniform grid over ``[0, duration_s]`` (fewer if the run stops early).
+    method
+        The ``solve_ivp`` method.
+    rtol
+        Its relative tolerance (the absolute one is scaled per state by :func:`simulate_ivp`).
+    max_altitude_error_m
+        The altitude-error bound, m (the environment's 40 km by default).
 
     Raises
     ------
-    ValueError: a bad ``duration_s``, ``n_points``, ``rtol`` or ``max_altitude_error_m``.
-    RuntimeError: the integrator failed with a finite state.
+    ValueError
+        For a bad ``duration_s``, ``n_points``, ``rtol`` or ``max_altitude_error_m``.
+    RuntimeError
+        If the integrator failed with a finite state.
     """
     check_range("duration_s", duration_s, 0.0, low_open=True)
     check_range("n_points", n_points, 2)

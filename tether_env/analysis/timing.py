@@ -3,8 +3,8 @@
 orbital period, the bulge's period as the probe sees it.
 
 The default episode of AtmoTether-v0 is the recovery followed by one whole orbit
-(:func:`default_episode_s`): the reference LQR settles a +10 km offset to within 1 km in about 500 s, the
-recovery allows three times that, and the bulge acts once per orbit.
+(:func:`default_episode_s`): the recovery allows three times what the reference LQR takes to settle a +10 km
+offset to within 1 km (measured in docs/environment.md, "Timing"), and the bulge acts once per orbit.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import math
 from tether_env.analysis.equilibrium import Equilibrium
 
 #: Time allowed for the recovery from an initial offset before the altitude error is judged, s: three times
-#: the 500 s the reference LQR needs to settle a +10 km offset to within 1 km.
+#: what the reference LQR needs to settle a +10 km offset to within 1 km (docs/environment.md, "Timing").
 RECOVERY_S = 1500.0
 
 

@@ -88,13 +88,11 @@ the first ``reset``).
 The plate mode has a 2.8 s period (2.2 rad/s): a 0.5 s control period gives 5.6 samples per period, enough
 for a sampled loop to damp it (the reference LQR places the plate poles at 2 rad/s), while keeping episodes
 short. RK4 substeps of 0.1 s (5 per period, omega h = 0.22 for the plate) keep the integration error far
-below the physics: over a whole LQR episode the altitude stays within 8 m of a run with 20 substeps, and in
-vacuum the energy drifts by 1e-10 per orbit. The reference LQR settles a +10 km offset to within 1 km in
-about 500 s; the episode gives three times that (``RECOVERY_S``), then a whole orbit, because the bulge acts
-once per orbit and the ways to lose the probe show up only there: over 1500 s episodes the reference LQR
-succeeded in 99% of the nominal episodes, over whole orbits with the thrust held in 50-75% (the tether
-swings back and slackens 1,800-6,300 s in, see ``docs/orbit.md``). Learning agents can train on shorter
-windows (``episode_duration_s``) and are evaluated on the whole orbit.
+below the physics (the measurements: docs/environment.md, "Timing"). The episode gives the recovery three
+times what the reference LQR takes to settle a +10 km offset to within 1 km (``RECOVERY_S``), then a whole
+orbit, because the bulge acts once per orbit and the ways to lose the probe show up only there (the success
+rates that showed it: docs/environment.md; the whole-orbit results: docs/orbit.md). Learning agents can
+train on shorter windows (``episode_duration_s``) and are evaluated on the whole orbit.
 
 ## Arguments
 
@@ -151,12 +149,12 @@ evaluation's stress suite (density +/-30%, bulge 0-40%, r_cp and I_p +/-15%) and
 
 **Why the tether length is limited to [250, 340] km.** The reference controller is a linearised design
 (``agents.controllers.lqr``) and the range is where it is shown to hold: its success rate on the nominal suite over
-whole orbits (``python -m scripts.evaluate --agents lqr --suite nominal --tether-length-km L``) is 86% at
-240 km, 93% at 250, 100% at 270 and 300, 99% at 320, 330 and 340, and 91% at 350. Shorter, the equilibrium
-at lambda_eq = 0.5 nears the altitude transition (at 180 and 210 km it lies past it, the plate almost
-broadside to a 0.1-0.6 Pa flow, and the sampled design is unstable); longer, the probe flies lower, the
-plate mode speeds up (2.7 rad/s at 350 km against 2.2 at 300) and starts 10 km deep, where the dynamic
-pressure is 3.5 times higher, outrun a plate loop sampled every 0.5 s. The analysis
+whole orbits (``python -m scripts.evaluate --agents lqr --suite nominal --tether-length-km L``) falls outside it
+(the measurements: docs/orbit.md, "Results"). Shorter, the equilibrium at lambda_eq = 0.5 nears the altitude
+transition (at 180 and 210 km it lies past it, the plate almost broadside to a 0.1-0.6 Pa flow, and the sampled
+design is unstable); longer, the probe flies lower, the plate mode speeds up (2.7 rad/s at 350 km against 2.2 at
+300) and starts 10 km deep, where the dynamic pressure is 3.5 times higher, outrun a plate loop sampled every
+0.5 s. The analysis
 (:mod:`tether_env.analysis`) covers the paper's whole 180-300 km range.
 
 A scenario fixes the initial state (exactly +10 km, no other perturbation, phi = phi_b = 0) and the bulge,

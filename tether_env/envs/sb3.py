@@ -48,8 +48,10 @@ class SubEnvironment:
 
     Parameters
     ----------
-    vec_env: the batch.
-    index: the environment's row in it.
+    vec_env
+        The batch.
+    index
+        The environment's row in it.
     """
 
     def __init__(self, vec_env: AtmoTetherSB3VecEnv, index: int) -> None:
@@ -89,8 +91,10 @@ class AtmoTetherSB3VecEnv(VecEnv):
 
     Parameters
     ----------
-    num_envs: how many environments.
-    **kwargs: the keywords of ``gym.make("AtmoTether-v0", ...)``, validated the same way.
+    num_envs
+        How many environments.
+    **kwargs
+        The keywords of ``gym.make("AtmoTether-v0", ...)``, validated the same way.
     """
 
     def __init__(self, num_envs: int, **kwargs: Any) -> None:
@@ -108,8 +112,20 @@ class AtmoTetherSB3VecEnv(VecEnv):
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Seeds for the next ``reset``: ``seed + i`` for environment ``i`` (a random one if None).
 
-        :param seed: an integer >= 0, or None.
-        :return: the seed of each environment.
+        Parameters
+        ----------
+        seed
+            An integer >= 0, or None.
+
+        Returns
+        -------
+        Sequence[int | None]
+            The seed of each environment.
+
+        Raises
+        ------
+        ValueError
+            If ``seed`` is not None and not an integer >= 0.
         """
         if seed is not None:
             check_seed(seed)

@@ -48,8 +48,15 @@ class TetherBatch:
 
     Parameters
     ----------
-    num_envs: how many environments.
-    task: the task they share (configuration, equilibrium, spaces).
+    num_envs
+        How many environments, an integer in [1, 1e6].
+    task
+        The task they share (configuration, equilibrium, spaces).
+
+    Raises
+    ------
+    ValueError
+        If ``num_envs`` is not an integer in [1, 1e6].
     """
 
     def __init__(self, num_envs: int, task: AtmoTetherTask) -> None:

@@ -52,11 +52,15 @@ def check_range(
 
     Parameters
     ----------
-    name: the parameter's name, as the user spells it.
-    value: the value to check: a real number (:func:`is_real_number`; a string, a bool or anything else is
-        rejected, not converted); NaN and infinities are always rejected.
-    low, high: the bounds of the allowed range.
-    low_open, high_open: whether the bound itself is excluded.
+    name
+        The parameter's name, as the user spells it.
+    value
+        The value to check: a real number (:func:`is_real_number`; a string, a bool or anything else is rejected, not
+        converted); NaN and infinities are always rejected.
+    low, high
+        The bounds of the allowed range.
+    low_open, high_open
+        Whether the bound itself is excluded.
     """
     lo = "(" if low_open or math.isinf(low) else "["
     hi = ")" if high_open or math.isinf(high) else "]"

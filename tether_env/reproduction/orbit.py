@@ -18,16 +18,11 @@ orbital rate absorb the difference, until they cannot: the branch continued from
 the residual stays). With ``bulge_tracking`` the thrust follows the drag but the lift and gravity do not
 follow each other, so the trim moves too, but it exists over the whole sweep.
 
-Measured on the default model (300 km tether, lambda_eq = 0.5, eps = 0.25, two orbits, offsets 0 and
-+10 km, 8 phases; LSODA at rtol 1e-8, checked against Radau and BDF: same terminations to 0.1 s):
-
-* held thrust: 10 of 16 runs hold within 0.71 km after 1,500 s; 6 lose the tether (slack) between 9,500 s
-  and 12,100 s, at phases pi/4 to 3 pi/4 from the start at 0 km and pi/2 to pi from +10 km;
-* bulge_tracking thrust: 16 of 16 hold, within 0.39 km;
-* the held-thrust trim exists for f from 0.5 to 1.0762 (a fold at lambda = 0.14, theta_t + 0.20 rad);
-  beyond it the smallest residual over the whole admissible box grows from 6e-5 (f = 1.077) to 2e-2
-  (f = 1.4), so no other branch exists there; the bulge-tracking trim exists over [0.6, 1.4];
-* each two-orbit run takes 0.05-0.3 s (one core), so no compiled fixed-step integrator is needed.
+What these give on the default model (300 km tether, lambda_eq = 0.5, eps = 0.25, two orbits, offsets 0 and
++10 km, 8 phases), for each thrust law: how many runs hold and when the others lose the tether, where the trim
+branch folds and how far from zero the residual stays beyond it, and how long a run takes, is measured in
+docs/orbit.md (from ``atmotether reproduce``: "Feasibility with the thrust held", items 1 and 2, for the held
+thrust; "The task: the orbiter's thrust follows the bulge" for the bulge-tracking thrust).
 
 Units: SI inside (m, s, rad, N, W); ``_km`` names are kilometres. Shapes are given per function.
 """
@@ -113,17 +108,24 @@ class OrbitRun:
 
     Attributes
     ----------
-    thrust_law: "held" or "bulge_tracking".
-    apex_phase_rad: the bulge apex's longitude ahead of the probe's start, rad.
-    offset_m: initial probe altitude offset from the equilibrium, m.
-    termination: "" when the run reached its end, else the reason (:attr:`ClosedLoopRun.termination`).
-    termination_time_s: when it stopped, s; NaN when it ran to the end.
-    max_error_after_recovery_km: max |dh| from ``recovery_s`` to the end (or the stop), km; NaN when it
-        stopped before ``recovery_s``.
-    residual_oscillation_km: half the peak-to-peak dh over the last orbit (the paper's Fig. 11 number), km;
-        NaN when it stopped early.
-    wall_time_s: the integration's wall-clock time, s.
-    run: the time history.
+    thrust_law
+        "held" or "bulge_tracking".
+    apex_phase_rad
+        The bulge apex's longitude ahead of the probe's start, rad.
+    offset_m
+        Initial probe altitude offset from the equilibrium, m.
+    termination
+        "" when the run reached its end, else the reason (:attr:`ClosedLoopRun.termination`).
+    termination_time_s
+        When it stopped, s; NaN when it ran to the end.
+    max_error_after_recovery_km
+        Max |dh| from ``recovery_s`` to the end (or the stop), km; NaN when it stopped before ``recovery_s``.
+    residual_oscillation_km
+        Half the peak-to-peak dh over the last orbit (the paper's Fig. 11 number), km; NaN when it stopped early.
+    wall_time_s
+        The integration's wall-clock time, s.
+    run
+        The time history.
     """
 
     thrust_law: str
@@ -174,16 +176,33 @@ def orbit_run(
 
     Parameters
     ----------
-    design: the gain and its equilibrium; the run starts there, the probe ``offset_m`` higher.
-    apex_phase_rad: the apex's longitude ahead of the probe's start (any finite value), rad.
-    offset_m: initial altitude offset, m, in [-30, 30] km (inside the 40 km termination bound).
-    thrust_law: "held" (the paper's case) or "bulge_tracking".
-    bulge_amplitude: eps, in :data:`~tether_env.physics.params.BULGE_AMPLITUDE_RANGE`.
-    orbits: length, in orbital periods ``2 pi / phidot_eq``, (0, 100].
-    recovery_s: the error after the recovery is taken from this time on, s, in [0, the run's length).
-    points_per_orbit: samples of the time history per orbit, [10, 1e6].
+    design
+        The gain and its equilibrium; the run starts there, the probe ``offset_m`` higher.
+    apex_phase_rad
+        The apex's longitude ahead of the probe's start (any finite value), rad.
+    offset_m
+        Initial altitude offset, m, in [-30, 30] km (inside the 40 km termination bound).
+    thrust_law
+        "held" (the paper's case) or "bulge_tracking".
+    bulge_amplitude
+        The bulge amplitude eps, in :data:`~tether_env.physics.params.BULGE_AMPLITUDE_RANGE`.
+    orbits
+        Length, in orbital periods ``2 pi / phidot_eq``, (0, 100].
+    recovery_s
+        The error after the recovery is taken from this time on, s, in [0, the run's length).
+    points_per_orbit
+        Samples of the time history per orbit, [10, 1e6].
 
-    Returns the :class:`OrbitRun` (summary and time history).
+    Returns
+    -------
+    OrbitRun
+        The run's summary and time history.
+
+    Raises
+    ------
+    ValueError
+        If ``orbits``, ``offset_m``, ``points_per_orbit``, ``recovery_s`` or ``bulge_amplitude`` is outside its
+        range, or ``thrust_law`` is not one of the laws.
     """
     check_range("orbits", orbits, 0.0, 100.0, low_open=True)
     check_range("offset_m", offset_m, -30e3, 30e3)
@@ -225,7 +244,7 @@ def phase_sweep(
     points_per_orbit: int = 2000,
 ) -> list[OrbitRun]:
     """:func:`orbit_run` for every offset (m) and apex phase (rad), offsets outer: ``len(offsets_m) *
-    len(phases_rad)`` runs. Each takes 0.05-0.3 s for two orbits on the default model."""
+    len(phases_rad)`` runs (the time one takes: docs/orbit.md)."""
     return [
         orbit_run(design, phase, offset, thrust_law, bulge_amplitude, orbits, recovery_s, points_per_orbit)
         for offset in offsets_m
@@ -276,15 +295,23 @@ class RunDiagnostics:
 
     Attributes
     ----------
-    t: s.
-    bulge_factor: ``1 + eps cos(phi - phi_b)`` at the probe, -.
-    tension_N: tether tension at the probe, N.
-    theta_t_deviation_rad: ``theta_t - theta_t_eq``, rad.
-    orbiter_altitude_m: the orbiter's altitude above the planet radius, m.
-    thrust_power_W: the thrust's power, ``T . v_orbiter`` (inertial), W.
-    energy_rate_W: ``dE/dt`` of the total energy (:func:`tether_env.physics.core.invariants`) along the
-        motion at the applied lambda: the power of every non-conservative force, W.
-    aero_power_W: ``energy_rate_W - thrust_power_W``: the aerodynamic forces' power (negative: drag), W.
+    t
+        Times, s.
+    bulge_factor
+        ``1 + eps cos(phi - phi_b)`` at the probe, -.
+    tension_N
+        Tether tension at the probe, N.
+    theta_t_deviation_rad
+        ``theta_t - theta_t_eq``, rad.
+    orbiter_altitude_m
+        The orbiter's altitude above the planet radius, m.
+    thrust_power_W
+        The thrust's power, ``T . v_orbiter`` (inertial), W.
+    energy_rate_W
+        ``dE/dt`` of the total energy (:func:`tether_env.physics.core.invariants`) along the motion at the applied
+        lambda: the power of every non-conservative force, W.
+    aero_power_W
+        ``energy_rate_W - thrust_power_W``: the aerodynamic forces' power (negative: drag), W.
     """
 
     t: NDArray[np.float64]
@@ -356,13 +383,20 @@ class Trim:
 
     Attributes
     ----------
-    density_factor: f, the bulge factor at the probe, -.
-    thrust_law: "held" or "bulge_tracking".
-    theta_t, theta_p: tether angle and probe attitude, rad.
-    phidot: orbital rate, rad/s.
-    lam: attachment point lambda, -.
-    residual: max-norm of the scaled residual (:data:`TRIM_RESIDUALS` over their scales), -.
-    equilibrium: the equilibrium it was continued from (f = 1).
+    density_factor
+        ``f``, the bulge factor at the probe, -.
+    thrust_law
+        "held" or "bulge_tracking".
+    theta_t, theta_p
+        Tether angle and probe attitude, rad.
+    phidot
+        Orbital rate, rad/s.
+    lam
+        Attachment point lambda, -.
+    residual
+        Max-norm of the scaled residual (:data:`TRIM_RESIDUALS` over their scales), -.
+    equilibrium
+        The equilibrium it was continued from (f = 1).
     """
 
     density_factor: float
@@ -518,9 +552,11 @@ def quasi_static_trim(
 
     Raises
     ------
-    ValueError: ``density_factor`` outside (0, 2), ``step`` outside (0, 0.1], or an unknown ``thrust_law``.
-    EquilibriumError: the branch from f = 1 is lost before ``density_factor`` (the message names f, where
-        the branch ends, and whether it folds there).
+    ValueError
+        If ``density_factor`` is outside (0, 2) or ``step`` outside (0, 0.1], or for an unknown ``thrust_law``.
+    EquilibriumError
+        If the branch from f = 1 is lost before ``density_factor`` (the message names f, where the branch ends, and
+        whether it folds there).
     """
     check_range("density_factor", density_factor, *DENSITY_FACTOR_RANGE, low_open=True, high_open=True)
     check_range("step", step, 0.0, 0.1, low_open=True)

@@ -2,7 +2,7 @@
 
 :func:`reproduce` computes everything and writes into a folder:
 
-* ``report.json``: every computed number (keys documented in the README; the ``orbit`` section below);
+* ``report.json``: every computed number (keys documented in docs/reproduction.md; the ``orbit`` section below);
 * ``report.md``: the paper's published numbers beside ours, with relative differences, and the whole-orbit
   section (:mod:`tether_env.reproduction.text`);
 * ``fig03_equilibria.png`` ... ``fig11_lqr_bulge.png``: the content of the paper's Fig. 3 to 11
@@ -17,8 +17,8 @@
 * ``fig10_timeseries.csv`` and ``fig11_timeseries.csv``: the closed-loop runs.
 
 ``orbits`` is the length of the Fig. 10/11 runs (>= 3), ``orbit_phases`` the number of apex phases of the
-whole-orbit sweep (default 8). The whole takes about 12 s on the project's 2-core machine (measured), of which
-the whole-orbit section takes about 7 s (32 two-orbit runs: 3 s).
+whole-orbit sweep (default 8). ``report.json`` records the time it took (``meta.elapsed_s``, and the whole-orbit
+sweep's in ``orbit.sweep_wall_time_s``); docs/reproduction.md gives it on the project's machine.
 
 ``report.json["orbit"]`` (:mod:`tether_env.reproduction.orbit`; NaN written as null):
 
@@ -412,12 +412,28 @@ def reproduce(
 ) -> dict[str, Any]:
     """Compute the reproduction and write its files into ``out`` (created; files of the same names replaced).
 
-    :param out: the output folder.
-    :param orbits: length of the Fig. 10/11 runs, orbits (>= 3).
-    :param orbit_phases: bulge apex phases of the whole-orbit sweep, evenly spaced (1-64).
-    :param command: the command line, for ``report.json`` and ``report.md``.
-    :param progress: show a progress bar of the steps.
-    :return: the report (``report.json``'s content).
+    Parameters
+    ----------
+    out
+        The output folder.
+    orbits
+        Length of the Fig. 10/11 runs, orbits (>= 3).
+    orbit_phases
+        Bulge apex phases of the whole-orbit sweep, evenly spaced (1-64).
+    command
+        The command line, for ``report.json`` and ``report.md``.
+    progress
+        Show a progress bar of the steps.
+
+    Returns
+    -------
+    dict[str, Any]
+        The report (``report.json``'s content).
+
+    Raises
+    ------
+    ValueError
+        If ``orbits`` < 3 or ``orbit_phases`` is not an integer in [1, 64] (:func:`check_options`).
     """
     check_options(orbits, orbit_phases)
     out = Path(out)

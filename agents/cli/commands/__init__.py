@@ -1,7 +1,7 @@
 """The commands of ``atmotether`` (:mod:`agents.cli`), one module each, shared with ``python -m scripts.<name>``.
 
 Each module has ``add_arguments(parser)``, which declares its flags, and ``run(args, command)``, which checks
-them (a mistake is an :class:`agents.cli.UserError`), runs the library and writes the outputs; ``command`` is
+them (a mistake is an :class:`agents.errors.UserError`), runs the library and writes the outputs; ``command`` is
 the command line, recorded in what it writes. The modules import only what their flags need, so that
 ``atmotether --help`` is quick; the work's imports are inside ``run``.
 
@@ -16,4 +16,5 @@ the command line, recorded in what it writes. The modules import only what their
 | compare   | :mod:`agents.workbench.policy_analysis` (learned policies against the LQR) |
 | benchmark | :mod:`tether_env.benchmark` (speeds against CartPole-v1)          |
 | feasibility | :mod:`agents.workbench.feasibility` (a lambda history where the LQR loses the probe) |
+| tolerance | :mod:`agents.workbench.tolerance` (success against each plant error alone) |
 """

@@ -6,8 +6,8 @@ Runs the orbit suite with the reference LQR under the chosen thrust law, picks u
 episodes it loses (spread over their bulge phases), and for each searches a correction of the command over
 the whole episode (:mod:`agents.workbench.feasibility`). Writes ``feasibility.json`` (per case: the episode, how the
 reference ended, the optimised episode's largest error after the recovery, its smallest tension and lambda
-range), ``feasibility.md``, ``feasibility.png`` and ``run.json``. About 15 minutes on 2 cores with the
-defaults. A non-empty ``--out`` is refused unless ``--overwrite`` is given.
+range), ``feasibility.md``, ``feasibility.png`` and ``run.json``; docs/orbit.md gives the time it takes with
+the defaults. A non-empty ``--out`` is refused unless ``--overwrite`` is given.
 """
 
 from __future__ import annotations

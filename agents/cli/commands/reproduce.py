@@ -8,8 +8,8 @@ beside ours, with relative differences, and the whole-orbit section), ``fig03_eq
 mechanism), and ``fig10_timeseries.csv``, ``fig11_timeseries.csv`` (the closed-loop runs); the contents are
 described in :mod:`tether_env.reproduction.report`. ``--orbits`` is the length of the Fig. 10/11 runs (3 to 100
 orbits of about 1.8 h each), ``--orbit-phases N`` the number of apex phases of the whole-orbit sweep (1 to
-64). About 12 s with the defaults on the project's 2-core machine. A non-empty ``--out`` is refused unless
-``--overwrite`` is given.
+64); docs/reproduction.md gives the time it takes. A non-empty ``--out`` is refused unless ``--overwrite`` is
+given.
 """
 
 from __future__ import annotations

@@ -47,7 +47,7 @@ from agents.workbench.suites import SUITE_SPECS
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags of ``seeds``."""
-    parser.add_argument("runs", type=Path, nargs="+", help="finished run folders of `atmotether train`, any configs")
+    parser.add_argument("runs", type=Path, nargs="+", help="finished run folders of atmotether train, any configs")
     add_output_arguments(parser, Path("seeds"), "the tables and the figure")
     parser.add_argument("--suite", choices=list(SUITE_SPECS), default="nominal", help="the evaluation suite")
     parser.add_argument("--episodes", type=int, help="episodes of the suite, >= 1 (default: the suite's own)")

@@ -32,7 +32,7 @@ from agents.cli.common import check_at_least
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags of ``ship``."""
-    parser.add_argument("runs", type=Path, nargs="+", help="run folders of `atmotether train`, one config")
+    parser.add_argument("runs", type=Path, nargs="+", help="run folders of atmotether train, one config")
     parser.add_argument("--last", type=int, default=10, help="evaluations averaged to choose among several runs")
     parser.add_argument("--check-steps", type=int, default=20, help="steps the chosen model runs before shipping")
     parser.add_argument(

@@ -1,5 +1,5 @@
 AtmoTether-v0:
-  n_timesteps: 1000000
+  n_timesteps: 212800
   policy: MlpPolicy
   n_envs: 32
   normalize:
@@ -7,33 +7,30 @@ AtmoTether-v0:
     norm_reward: true
     gamma: 0.999
   env_kwargs:
-    altitude_offset_km: 20.0
-    density_scale_range:
-    - 0.7
-    - 1.3
-    bulge_amplitude_range:
-    - 0.0
-    - 0.4
-    r_cp_scale_range:
-    - 0.85
-    - 1.15
-    I_p_scale_range:
-    - 0.85
-    - 1.15
     untrimmed_start_probability: 0.25
-    held_thrust_probability: 0.5
+    held_thrust_probability: 0.3
     action_rate_limit_per_s: 0.1
-  vec_env_wrapper:
-  - agents.workbench.shaping.PotentialShaping:
-      altitude: 100
-      gamma: 0.999
   n_steps: 256
   batch_size: 2048
-  n_epochs: 10
+  n_epochs: 5
   gamma: 0.999
   gae_lambda: 0.98
-  learning_rate: lin_2e-4
-  clip_range: 0.2
+  learning_rate: lin_3e-5
+  clip_range: 0.1
   ent_coef: 0.0
   max_grad_norm: 0.5
-  policy_kwargs: dict(net_arch=[64, 64], activation_fn=nn.Tanh, log_std_init=-2.5)
+  policy_kwargs: dict(net_arch=[128, 128], activation_fn=nn.Tanh, log_std_init=-4.0)
+expert_init:
+  expert_steps: 262144
+  command_noise: 0.05
+  bc_epochs: 20
+  bc_batch_size: 512
+  bc_learning_rate: 0.001
+  dagger_rounds: 3
+  dagger_steps: 131072
+  log_std: -4.0
+  freeze_normalization: true
+  critic_warmup_steps: 491520
+  bc_weight: 1.0
+  bc_anneal_steps: 2000000
+  bc_steps_per_rollout: 10

@@ -1,0 +1,238 @@
+"""Expert initialisation (agents/workbench/expert.py) and the paired training-time evaluation
+(agents/workbench/training_evaluation.py): each piece does what it says, and a broken one fails a test."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from agents.config import ConfigError, parse_config
+from agents.controllers.lqr import LQRAgent
+from agents.workbench import expert
+from agents.workbench.settings import TrainSettings
+from agents.workbench.training import build_model, make_env, start_run
+from agents.workbench.training_evaluation import PairedEvaluator, training_episodes
+
+ENV = {"untrimmed_start_probability": 0.25, "held_thrust_probability": 0.3, "action_rate_limit_per_s": 0.1}
+
+
+def _raw(algorithm: str = "ppo", **expert_init: object) -> dict:
+    params: dict = {
+        "n_timesteps": 1024,
+        "n_envs": 4,
+        "normalize": {"norm_obs": True, "norm_reward": True, "gamma": 0.999},
+        "env_kwargs": dict(ENV),
+        "policy_kwargs": "dict(net_arch=[32, 32], activation_fn=nn.Tanh)",
+    }
+    if algorithm == "ppo":
+        params |= {"n_steps": 128, "batch_size": 256, "n_epochs": 2, "learning_rate": 3e-4}
+    else:
+        params |= {"learning_starts": 0, "batch_size": 64, "buffer_size": 4096}
+    return {"AtmoTether-v0": params, "expert_init": dict(expert_init)}
+
+
+def _cfg(algorithm: str = "ppo", **expert_init: object):
+    return parse_config(_raw(algorithm, **expert_init), algorithm)
+
+
+def _model(cfg, seed: int = 0):
+    torch.set_num_threads(1)
+    return build_model(cfg, make_env(cfg, cfg.n_envs, seed, training=True), seed)
+
+
+def _collect_env(cfg, seed: int = 0):
+    return make_env(cfg, cfg.n_envs, seed + expert.EXPERT_SEED_OFFSET, training=True, normalize=False)
+
+
+@pytest.fixture(scope="module")
+def held_out():
+    """States the LQR visits with command noise, apart from any training data, and its labels on them."""
+    cfg = _cfg()
+    env = _collect_env(cfg, seed=99)
+    lqr = LQRAgent(env.get_attr("task", indices=[0])[0])
+    policy = expert.ExpertPolicy(lqr, 0.05, np.random.default_rng(99), None)
+    obs = expert.rollout(env, policy, 2048)
+    return obs, policy.label(obs)
+
+
+def _action_error(model, obs: np.ndarray, labels: np.ndarray) -> float:
+    """RMS of (policy's deterministic action - LQR's command) on raw observations, units of lambda."""
+    venv = model.get_vec_normalize_env()
+    actions, _ = model.predict(venv.normalize_obs(obs).astype(np.float32), deterministic=True)
+    return float(np.sqrt(np.mean((np.asarray(actions).reshape(-1, 1) - labels) ** 2)))
+
+
+# --- config -------------------------------------------------------------------------------------------------
+
+
+def test_expert_init_section_is_validated() -> None:
+    assert _cfg().expert is not None and parse_config({"AtmoTether-v0": _raw()["AtmoTether-v0"]}, "ppo").expert is None
+    with pytest.raises(ConfigError, match=r"unknown key\(s\) \['dagger'\] in expert_init"):
+        _cfg(dagger=3)
+    with pytest.raises(ConfigError, match=r"expert_init.command_noise = 2"):
+        _cfg(command_noise=2)
+    with pytest.raises(ConfigError, match="has no replay buffer"):
+        _cfg(prefill_buffer=True)
+    raw = _raw()
+    raw["AtmoTether-v0"]["vec_env_wrapper"] = [{"agents.controllers.residual.ResidualLQR": {"scale": 0.2}}]
+    with pytest.raises(ConfigError, match="residual policy starts as the LQR"):
+        parse_config(raw, "ppo")
+    raw["expert_init"] = {"behaviour_cloning": False, "critic_warmup_steps": 256}
+    assert parse_config(raw, "ppo").expert.critic_warmup_steps == 256
+    raw = _raw()
+    raw["AtmoTether-v0"]["normalize"] = False
+    with pytest.raises(ConfigError, match="freeze_normalization = true needs observation statistics"):
+        parse_config(raw, "ppo")
+    with pytest.raises(ConfigError, match="may add 'expert_init'"):
+        parse_config({**_raw(), "extra": {}}, "ppo")
+
+
+def test_the_zoo_reads_only_the_environment_entry() -> None:
+    """rl-baselines3-zoo picks the env id's entry of the file and ignores the rest (its documented reading), so a
+    config with ``expert_init`` is still a zoo config: the shipped ones have it."""
+    for name in ("ppo", "ppo_residual"):
+        raw = yaml.safe_load((Path(__file__).parents[1] / "configs" / f"{name}.yaml").read_text())
+        assert set(raw) == {"AtmoTether-v0", "expert_init"}
+        assert parse_config(raw, "ppo").expert is not None
+        assert parse_config({"AtmoTether-v0": raw["AtmoTether-v0"]}, "ppo").expert is None
+
+
+# --- behaviour cloning, DAgger, normalisation ------------------------------------------------------------
+
+
+def test_cloned_actor_acts_as_the_lqr_on_held_out_states(tmp_path: Path, held_out) -> None:
+    obs, labels = held_out
+    cfg = _cfg(expert_steps=8192, bc_epochs=15, bc_batch_size=256, log_std=-4.0)
+    model = _model(cfg)
+    venv = model.get_vec_normalize_env()
+    expert.freeze_observation_statistics(venv, obs)  # a fair before: the same input scaling
+    untrained = _action_error(model, obs, labels)
+    report = expert.initialize(model, cfg, _collect_env(cfg), 0, tmp_path)
+    cloned = _action_error(model, obs, labels)
+    assert untrained > 0.2, untrained  # the untrained actor is not the LQR
+    assert cloned < min(0.1, untrained / 4), (cloned, untrained)  # within 0.1 of lambda (RMS) on unseen states
+    assert report["fits"][0]["validation_mse"] < 0.1**2
+    assert np.allclose(model.policy.log_std.detach().numpy(), -4.0)
+    assert (tmp_path / expert.DATASET).is_file()
+
+
+def test_dagger_labels_the_learners_states_with_the_lqr(tmp_path: Path) -> None:
+    cfg = _cfg(expert_steps=1024, bc_epochs=1, dagger_rounds=2, dagger_steps=512)
+    model = _model(cfg)
+    env = _collect_env(cfg)
+    report = expert.initialize(model, cfg, env, 0, tmp_path)
+    data = expert.ExpertDataset.load(tmp_path / expert.DATASET)
+    assert len(data) == report["dataset_states"] == 1024 + 2 * 512
+    lqr = LQRAgent(env.get_attr("task", indices=[0])[0])
+    np.testing.assert_array_equal(data.labels, lqr.command(data.observations).reshape(-1, 1))
+    assert len(report["fits"]) == 3
+    # the DAgger states are the learner's own, not the expert's: they continue where the expert's rollout stopped
+    assert not np.isin(data.observations[1024:, 0], data.observations[:1024, 0]).all()
+
+
+def test_frozen_statistics_do_not_move_while_training(tmp_path: Path) -> None:
+    cfg = _cfg(expert_steps=1024, bc_epochs=1)
+    run = tmp_path / "run"
+    model = start_run(
+        cfg, run, 0, TrainSettings(eval_freq=10**6, eval_episodes=1, checkpoint_freq=10**6), progress=False
+    )
+    venv = model.get_vec_normalize_env()
+    assert expert.observation_statistics_frozen(venv)
+    import json
+
+    info = json.loads((run / "run.json").read_text())
+    np.testing.assert_allclose(venv.obs_rms.mean, info["expert_init"]["frozen_obs_mean"])
+    np.testing.assert_allclose(np.sqrt(venv.obs_rms.var), info["expert_init"]["frozen_obs_std"])
+    assert venv.ret_rms.count > 1  # the reward statistics still learn
+
+
+def test_unfrozen_statistics_do_move() -> None:
+    """The contrast: VecNormalize's own statistics change as it steps (what freezing prevents)."""
+    cfg = _cfg()
+    venv = make_env(cfg, cfg.n_envs, 0, training=True)
+    venv.reset()
+    before = venv.obs_rms.mean.copy()
+    for _ in range(20):
+        venv.step(np.full((cfg.n_envs, 1), 0.5, dtype=np.float32))
+    assert not np.allclose(venv.obs_rms.mean, before)
+    expert.freeze_observation_statistics(venv)
+    frozen = venv.obs_rms.mean.copy()
+    for _ in range(20):
+        venv.step(np.full((cfg.n_envs, 1), 0.5, dtype=np.float32))
+    np.testing.assert_array_equal(venv.obs_rms.mean, frozen)
+
+
+# --- critic warm-up, cloning term, buffer prefill ----------------------------------------------------------
+
+
+def _snapshot(params) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in params]
+
+
+def _changed(before, params) -> bool:
+    return any(not torch.equal(b, p.detach()) for b, p in zip(before, params, strict=True))
+
+
+@pytest.mark.parametrize("algorithm", ["ppo", "sac"])
+def test_warmup_updates_only_the_critic(algorithm: str) -> None:
+    cfg = _cfg(algorithm, behaviour_cloning=False, critic_warmup_steps=10**6)
+    model = _model(cfg)
+    actor, critic = expert.actor_parameters(model), expert.critic_parameters(model)
+    a0, c0 = _snapshot(actor), _snapshot(critic)
+    model.learn(512, callback=expert.CriticWarmup(10**6))
+    assert not _changed(a0, actor)
+    assert _changed(c0, critic)
+    assert all(p.requires_grad for p in actor)  # trainable again once learn returns
+    model.learn(512, callback=expert.CriticWarmup(0), reset_num_timesteps=False)  # warm-up over: the actor learns
+    assert _changed(a0, actor)
+
+
+def test_cloning_term_pulls_towards_the_expert_and_fades(tmp_path: Path, held_out) -> None:
+    obs, labels = held_out
+    cfg = _cfg()
+    model = _model(cfg)
+    expert.freeze_observation_statistics(model.get_vec_normalize_env(), obs)
+    data = expert.ExpertDataset(obs, labels)
+    term = expert.CloningTerm(data, weight=1.0, anneal_steps=1024, steps=50, batch_size=256, learning_rate=1e-3, seed=0)
+    before = _action_error(model, obs, labels)
+    model.learn(512, callback=term)
+    assert _action_error(model, obs, labels) < before
+    assert term.current_weight() == pytest.approx(1.0 - model.num_timesteps / 1024)
+    model.learn(1024, callback=term, reset_num_timesteps=False)
+    assert term.current_weight() == 0.0
+
+
+def test_sac_buffer_is_prefilled_with_expert_transitions(tmp_path: Path) -> None:
+    cfg = _cfg("sac", expert_steps=256, bc_epochs=300, prefill_buffer=True, log_std=-3.0)
+    model = _model(cfg)
+    report = expert.initialize(model, cfg, _collect_env(cfg), 0, tmp_path)
+    buffer = model.replay_buffer
+    assert report["buffer_prefilled"] == buffer.size() * buffer.n_envs // buffer.n_envs == 256 // cfg.n_envs
+    stored = buffer.observations[: buffer.size()].reshape(-1, 10)
+    assert np.all(np.abs(stored).max(axis=0) > 0)  # raw observations, as SB3 stores them below VecNormalize
+    x = torch.as_tensor(model.get_vec_normalize_env().normalize_obs(stored).astype(np.float32))
+    _, log_std, _ = model.policy.actor.get_action_dist_params(x)
+    assert abs(float(log_std.mean()) + 3.0) < 0.5  # the actor's exploration cloned towards exp(-3)
+
+
+# --- paired training-time evaluation -----------------------------------------------------------------------
+
+
+def test_training_evaluation_replays_the_same_episodes_paired_with_the_lqr() -> None:
+    cfg = _cfg()
+    a, b = training_episodes(cfg, 3, 4), training_episodes(cfg, 3, 4)
+    assert [s.seed for s in a] == [s.seed for s in b] and len({s.seed for s in a}) == 4
+    assert [s.seed for s in training_episodes(cfg, 4, 4)] != [s.seed for s in a]
+    evaluator = PairedEvaluator(parse_config(copy.deepcopy(_raw()), "ppo"), 3, 2)
+    model = _model(cfg)
+    first, second = evaluator.evaluate(model), evaluator.evaluate(model)
+    assert [r.episode_return for r in first] == [r.episode_return for r in second]
+    summary = evaluator.summary(first)
+    lqr = np.array([r.episode_return for r in evaluator.reference])
+    assert summary.paired_difference == pytest.approx(np.mean([r.episode_return for r in first]) - lqr.mean())
+    assert summary.lqr_mean_return > summary.mean_return  # an untrained policy is below the reference
