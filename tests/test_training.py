@@ -796,7 +796,8 @@ def test_shipped_models_load_and_act(name):
             obs, _ = env.reset()
     assert np.std(actions) > 0.0  # it reacts to what it observes
     cfg = model_folder.read_model_folder(folder).config  # the config it was trained with, in today's format
-    assert json.loads((folder / "run.json").read_text())["timesteps_done"] == cfg.timesteps_to_train(0)
+    done = json.loads((folder / "run.json").read_text())["timesteps_done"]
+    assert abs(done - cfg.n_timesteps) <= cfg.rollout_steps / 2  # its budget, to within the rollout it stops at
 
 
 @pytest.mark.parametrize("name", ["ppo", "sac", "ppo_residual", "sac_residual"])
