@@ -140,11 +140,12 @@ def test_a_signal_while_the_interruption_s_checkpoint_is_written_waits_for_it(tm
 
     settings = TrainSettings(eval_freq=ROLLOUT, eval_episodes=1, checkpoint_freq=10**9)
     run = tmp_path / "run"
+    handler = signal.getsignal(signal.SIGINT)  # Python's default_int_handler, or SIG_IGN under nohup
     with caplog.at_level("WARNING"), pytest.raises(KeyboardInterrupt):
         start_run(cfg, run, 0, settings, progress=False, on_evaluation=first_ctrl_c)
     assert [c.timesteps for c in runs.checkpoints(run)] == [ROLLOUT]
     assert "SIGINT came while a checkpoint was written: it is complete" in caplog.text
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    assert signal.getsignal(signal.SIGINT) is handler  # restored
 
 
 def test_a_run_killed_before_its_first_checkpoint_restarts_with_resume(tmp_path, capsys):

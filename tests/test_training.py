@@ -548,7 +548,7 @@ def test_resume_extends_the_run_to_the_new_budget(tmp_path, ppo_run):
     assert after[: len(before)] == before  # the history is kept, with its wall-clock times
     assert [t for t, _, _ in after] == [0, 512, 1024, 1536, 2048]  # the start, then the run's own frequency
     evaluations = np.load(run / "eval" / "evaluations.npz")
-    assert evaluations["timesteps"].tolist() == [512, 1024, 1536, 2048] and evaluations["results"].shape == (4, 2)
+    assert evaluations["timesteps"].tolist() == [0, 512, 1024, 1536, 2048] and evaluations["results"].shape == (5, 2)
     assert [c.timesteps for c in runs.checkpoints(run)] == [2048, 1536, 1024, 512]  # and checkpoint frequency
     assert _info(run)["resumes"][0]["from_timesteps"] == 1024
     with pytest.raises(errors.RunFolderError, match="nothing to resume; extend it with --timesteps N, N >= 2560"):
@@ -577,7 +577,7 @@ def test_resume_drops_the_evaluations_after_its_checkpoint(tmp_path, ppo_run):
     train.main(["--resume", str(run), "--timesteps", "1536", "--no-progress"])
     curve = _curve(run)
     assert curve[0] == first and [t for t, _, _ in curve] == [0, 512, 1024, 1536]
-    assert np.load(run / "eval" / "evaluations.npz")["timesteps"].tolist() == [512, 1024, 1536]
+    assert np.load(run / "eval" / "evaluations.npz")["timesteps"].tolist() == [0, 512, 1024, 1536]
 
 
 def test_a_corrupt_checkpoint_falls_back_to_the_one_before(tmp_path, ppo_run, caplog):

@@ -100,7 +100,8 @@ def test_the_zoo_trains_the_shipped_config_unchanged(tmp_path, conf):
     for path in (model_file, stats_file, run / ENV / "config.yml", run / ENV / "args.yml"):
         assert path.is_file(), f"the zoo did not write {path.relative_to(tmp_path)}"
     saved = yaml.load((run / ENV / "config.yml").read_text(), Loader=_ZooLoader)
-    assert saved["vec_env_wrapper"] == _params(conf)["vec_env_wrapper"]  # the hyperparameters it trained with
+    for key in ("vec_env_wrapper", "n_envs", "policy_kwargs"):  # the hyperparameters it trained with
+        assert saved.get(key) == _params(conf).get(key), key
 
     model = algorithm_class(algo).load(model_file, device="cpu")
     assert n_timesteps <= model.num_timesteps < n_timesteps + _params(conf)["n_envs"]
