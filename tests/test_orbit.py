@@ -68,7 +68,8 @@ def test_thrust_law_follows_the_bulge_factor_and_is_the_paper_s_without_a_bulge(
 
 
 def test_bad_thrust_law_is_named():
-    with pytest.raises(ValueError, match=r"thrust_law = 'drag' is not one of \('held', 'bulge_tracking'\)"):
+    laws = r"\('held', 'bulge_tracking', 'station_keeping'\)"
+    with pytest.raises(ValueError, match=r"thrust_law = 'drag' is not one of " + laws):
         ModelOptions(thrust_law="drag")
     with pytest.raises(ValueError, match="thrust_law = 'drag'"):
         gym.make("AtmoTether-v0", thrust_law="drag")

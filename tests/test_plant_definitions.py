@@ -23,7 +23,7 @@ from tether_env.physics.model import (
     with_thrust_law,
 )
 from tether_env.physics.params import BULGE_AMPLITUDE_RANGE, ModelOptions, TetherModel
-from tether_env.physics.thrust import BULGE_TRACKING_CODE, HELD_CODE, THRUST_LAWS, ThrustLaw
+from tether_env.physics.thrust import BULGE_TRACKING_CODE, HELD_CODE, STATION_KEEPING_CODE, THRUST_LAWS, ThrustLaw
 from tether_env.reproduction import orbit
 
 PACKAGE = Path(tether_env.__file__).parent
@@ -51,8 +51,8 @@ def _code_strings(path: Path) -> list[tuple[int, str]]:
 
 
 def test_the_thrust_law_table_maps_each_keyword_to_its_kernel_code():
-    assert THRUST_LAWS == ("held", "bulge_tracking")
-    assert [law.code for law in ThrustLaw] == [HELD_CODE, BULGE_TRACKING_CODE] == [0, 1]
+    assert THRUST_LAWS == ("held", "bulge_tracking", "station_keeping")
+    assert [law.code for law in ThrustLaw] == [HELD_CODE, BULGE_TRACKING_CODE, STATION_KEEPING_CODE] == [0, 1, 2]
     for law in ThrustLaw:
         assert ThrustLaw.parse(law.value) is law and ThrustLaw.from_code(float(law.code)) is law
         assert law == law.value and str(law) == f"{law}" == law.value  # a str, printed as its keyword
@@ -63,7 +63,7 @@ def test_the_thrust_law_table_maps_each_keyword_to_its_kernel_code():
 
 @pytest.mark.parametrize("bad", ["drag", "HELD", ["held"], None, 1])
 def test_a_bad_thrust_law_is_named_everywhere_alike(bad):
-    pattern = re.escape(f"thrust_law = {bad!r} is not one of ('held', 'bulge_tracking')")
+    pattern = re.escape(f"thrust_law = {bad!r} is not one of ('held', 'bulge_tracking', 'station_keeping')")
     with pytest.raises(ValueError, match=pattern):
         ModelOptions(thrust_law=bad)
     with pytest.raises(ValueError, match=pattern):
@@ -71,8 +71,8 @@ def test_a_bad_thrust_law_is_named_everywhere_alike(bad):
     if bad is not None:  # None is the environment's "the default"
         with pytest.raises(ValueError, match=pattern + re.escape(" or None")):
             gym.make("AtmoTether-v0", thrust_law=bad)
-    with pytest.raises(ValueError, match=r"thrust law code = 2\.0 is not one of"):
-        ThrustLaw.from_code(2.0)
+    with pytest.raises(ValueError, match=r"thrust law code = 3\.0 is not one of"):
+        ThrustLaw.from_code(3.0)
 
 
 def test_the_setter_copies_and_sets_only_the_thrust_law():
@@ -133,6 +133,8 @@ def test_pack_params_fills_every_named_slot_from_the_model():
         thrust_law="bulge_tracking",
         tether_drag="exact",
         density_scale=1.5,
+        station_keeping_time_s=123.0,
+        station_keeping_max_thrust_N=456.0,
     )
     p = pack_params(model)
     m, s = model.mars, model.system
@@ -143,6 +145,8 @@ def test_pack_params_fills_every_named_slot_from_the_model():
         bulge_eps=0.3,
         bulge_phi=1.25,
         thrust_law=BULGE_TRACKING_CODE,
+        sk_time=123.0,
+        sk_max_thrust=456.0,
         n_quad=(p.size - core.P_QUAD) / 2,
     )
     assert {name: p[i] for i, name in enumerate(core.PARAM_NAMES)} == expected

@@ -184,7 +184,7 @@ def test_the_help_shows_the_defaults():
         "(default: lqr)",
         "(default: 8)",
         "(default: density_scale,bulge_amplitude,r_cp_scale,I_p_scale)",
-        "(default: bulge_tracking,held)",
+        "(default: bulge_tracking,held,station_keeping)",
         "(default: 0)",
         "(default: 100)",
         "(default: the environment's, 1500 s",
@@ -225,7 +225,10 @@ def test_the_command_writes_its_files(tmp_path, capsys):
     [
         (["--parameters", "pressure"], r"parameter = 'pressure' is not one of"),
         (["--parameters", "density_scale,density_scale"], r"parameters = .* each may be named once"),
-        (["--thrust-laws", "pulsed"], r"thrust_law = 'pulsed' is not one of \('held', 'bulge_tracking'\)"),
+        (
+            ["--thrust-laws", "pulsed"],
+            r"thrust_law = 'pulsed' is not one of \('held', 'bulge_tracking', 'station_keeping'\)",
+        ),
         (["--episodes", "0"], r"--episodes 0 must be at least 1"),
         (["--stress-episodes", "-1"], r"--stress-episodes -1 must be at least 0"),
         (["--agents", "lqr,dqn"], r"agent = 'dqn' is not one of"),

@@ -28,7 +28,7 @@ apex stratified over the orbit (one phase uniform in each of ``n_episodes`` equa
 reset option ``bulge_apex_longitude_rad``). A point's reset seeds and phases are drawn from
 ``SeedSequence([seed, sha256("tolerance/NAME=VALUE")[:4]])`` (:func:`agents.workbench.suites.suite_seed`), so
 they depend on the master seed, the parameter and the value alone: not on the other points, the order of the
-parameters, or the agents. Every agent and both thrust laws run the same episodes (paired); the thrust law is
+parameters, or the agents. Every agent and every thrust law runs the same episodes (paired); the thrust law is
 the ``thrust_law`` keyword.
 
 **The rows** (:func:`tolerance_rows`), one per parameter, value, thrust law and agent: the episode count,
@@ -44,7 +44,11 @@ at the bulge factors ``b = 1 + eps cos(psi)`` of ``n_phases`` phases psi of the 
 the equilibrium's, the bulge-tracking thrust is the equilibrium's times ``b`` (it follows the bulge, not the
 density error). A trim exists where :func:`~tether_env.reproduction.orbit.min_trim_residual`'s multi-start
 search over the whole admissible box reaches a residual below :data:`TRIM_EXISTS_RESIDUAL`. For the held thrust
-this is the trim of the analysis at ``f = s b`` (its fold: ``f* = 1.0762``, docs/orbit.md).
+this is the trim of the analysis at ``f = s b`` (its fold: ``f* = 1.0762``, docs/orbit.md). The
+station-keeping thrust follows the drag, so its question is another: whether some lambda of
+:data:`STATION_KEEPING_LAMBDAS` has an equilibrium at the radius whose thrust (:func:`station_keeping_level`)
+lies within the propulsion's limit, at every phase (the row's ``thrust_level_ratio`` is that thrust over the
+equilibrium's at the mean density, ``mean_density_lambda`` its lambda).
 
 **The stress suite split by cause** (:func:`stress_split`): an agent's stress-suite episodes counted in bins of
 each drawn perturbation (:data:`STRESS_FACTORS`: the density scale, the bulge amplitude, the r_cp and I_p
@@ -76,9 +80,16 @@ from agents.controllers.registry import agent_label
 from agents.workbench.evaluation import EPISODE_COLUMNS, EpisodeResult, mean_ci95
 from agents.workbench.runner import build_agent, chunks, run_task
 from agents.workbench.suites import EpisodeSpec, suite_seed
+from tether_env.analysis.equilibrium import (
+    Equilibrium,
+    EquilibriumError,
+    equilibrium_at_radius,
+    solve_equilibrium,
+)
 from tether_env.envs.atmotether import AtmoTetherConfig, AtmoTetherTask
 from tether_env.physics.params import TetherModel, check_range
-from tether_env.physics.thrust import THRUST_LAWS, ThrustLaw
+from tether_env.physics.state import THRUST_Y, R
+from tether_env.physics.thrust import OPEN_LOOP_THRUST_LAWS, THRUST_LAWS, ThrustLaw
 
 #: The ``suite`` of every tolerance episode (:class:`~agents.workbench.suites.EpisodeSpec`).
 SUITE = "tolerance"
@@ -86,8 +97,10 @@ SUITE = "tolerance"
 TARGETS = ("keyword", "plant_override", "reset_option")
 #: Below this scaled residual (max-norm) a quasi-static trim exists (as ``min_trim_residual``'s roots).
 TRIM_EXISTS_RESIDUAL = 1e-9
-#: The line style of each thrust law in the figure.
-LINESTYLES = MappingProxyType({"bulge_tracking": "-", "held": "--"})
+#: The line style, marker and marker fill of each thrust law in the figure.
+LINE_STYLES = MappingProxyType(
+    {"bulge_tracking": ("-", "o", "full"), "held": ("--", "s", "none"), "station_keeping": (":", "^", "full")}
+)
 #: The columns of ``tolerance.csv`` (the JSON's rows have the terminations as a mapping).
 ROW_COLUMNS = (
     "parameter",
@@ -454,6 +467,28 @@ def run_specs(
     return episodes
 
 
+def run_stress(
+    agents: Sequence[str],
+    specs: Sequence[EpisodeSpec],
+    thrust_laws: Sequence[str],
+    workers: int = 1,
+    progress: bool = True,
+) -> list[EpisodeResult]:
+    """The stress suite's episodes ``specs`` for every agent under each thrust law (the ``thrust_law`` keyword
+    over the specs'), the same episodes for every law; with more than one law each result's agent is labelled
+    ``"AGENT [LAW]"``, so that :func:`stress_split` counts each pair apart."""
+    episodes: list[EpisodeResult] = []
+    for law in thrust_laws:
+        law = ThrustLaw.parse(law).value
+        found = run_specs(
+            agents, [with_env_kwargs(s, {"thrust_law": law}) for s in specs], workers, progress, f"stress, {law}"
+        )
+        if len(thrust_laws) > 1:
+            found = [dataclasses.replace(e, agent=f"{e.agent} [{law}]") for e in found]
+        episodes += found
+    return episodes
+
+
 def run_tolerance(plan: TolerancePlan, progress: bool = True) -> ToleranceResult:
     """Run every agent of ``plan`` on every episode, on ``plan.workers`` processes; the episodes and the rows."""
     start = time.time()
@@ -584,7 +619,8 @@ def steady_states(
         # Without a bulge (b = 1) the two laws apply the same thrust: one search serves both.
         return round(float(scale), 12), round(factor, 12), "held" if math.isclose(factor, 1.0) else law
 
-    keys = sorted({key(s, b, law) for s in density_scales for b in [*factors, 1.0] for law in laws})
+    open_loop = [law for law in laws if law in OPEN_LOOP_THRUST_LAWS]
+    keys = sorted({key(s, b, law) for s in density_scales for b in [*factors, 1.0] for law in open_loop})
     tasks = [(eq, s, b, law) for s, b, law in keys]
     if workers == 1:
         found = [_min_residual(task) for task in tasks]
@@ -596,6 +632,9 @@ def steady_states(
     rows = []
     for scale in density_scales:
         for law in laws:
+            if law not in OPEN_LOOP_THRUST_LAWS:
+                rows.append(_station_keeping_row(eq, float(scale), factors, bulge_amplitude))
+                continue
             residuals = [search[key(scale, b, law)]["min_residual"] for b in factors]
             mean = search[key(scale, 1.0, law)]
             roots = sorted(mean["roots"], key=lambda r: abs(r["theta_t_rad"] - theta_eq))
@@ -615,9 +654,67 @@ def steady_states(
                     "mean_density_theta_t_deviation_rad": float(roots[0]["theta_t_rad"] - theta_eq)
                     if roots
                     else math.nan,
+                    "thrust_level_ratio": 1.0,
                 }
             )
     return rows
+
+
+#: The attachment points at which :func:`station_keeping_level` looks for a steady state, nearest the
+#: equilibrium's first: the probe's controller may hold the altitude at another lambda than the model's.
+STATION_KEEPING_LAMBDAS = (0.5, 0.3, 0.7, 0.1, 0.9, -0.1, -0.3)
+
+
+def station_keeping_level(
+    eq: Equilibrium,
+    density_factor: float,
+    max_ratio: float = math.inf,
+    lambdas: Sequence[float] = STATION_KEEPING_LAMBDAS,
+    step: float = 0.1,
+) -> tuple[float, float]:
+    """The station-keeping thrust's steady state where the density is ``density_factor`` times the model's at
+    the probe: the along-track thrust, over the equilibrium's, of the first of ``lambdas`` whose equilibrium
+    holds the probe at the equilibrium's radius (:func:`~tether_env.analysis.equilibrium.equilibrium_at_radius`,
+    continued from the model's density in steps of at most ``step``) with a thrust in ``[0, max_ratio]``, and
+    that lambda; ``(nan, nan)`` where none does."""
+    check_range("density_factor", density_factor, 0.0, low_open=True)
+    n = max(1, math.ceil(abs(math.log(density_factor)) / step))
+    for lam in lambdas:
+        try:
+            trim = eq if lam == eq.lam else solve_equilibrium(eq.model, float(lam), guess=eq)
+            for k in range(1, n + 1):
+                factor = float(density_factor ** (k / n))
+                trim = equilibrium_at_radius(trim, float(eq.x[R]), trim.model.replace(density_scale=factor))
+        except EquilibriumError:
+            continue
+        ratio = float(trim.u[THRUST_Y] / eq.u[THRUST_Y])
+        if 0.0 <= ratio <= max_ratio:
+            return ratio, float(lam)
+    return math.nan, math.nan
+
+
+def _station_keeping_row(
+    eq: Equilibrium, scale: float, factors: Sequence[float], bulge_amplitude: float
+) -> dict[str, Any]:
+    """:func:`steady_states`' row of the station-keeping law: a steady state exists at a phase where the
+    thrust it needs there is within the propulsion's limit ``station_keeping_max_thrust_N``."""
+    t_max = eq.model.options.station_keeping_max_thrust_N / float(eq.u[THRUST_Y])
+    exists = [math.isfinite(station_keeping_level(eq, scale * b, t_max)[0]) for b in factors]
+    mean, lam = station_keeping_level(eq, scale, t_max)
+    return {
+        "density_scale": scale,
+        "thrust_law": ThrustLaw.STATION_KEEPING.value,
+        "bulge_amplitude": float(bulge_amplitude),
+        "n_phases": len(factors),
+        "exists_at_mean_density": math.isfinite(mean),
+        "orbit_fraction": sum(exists) / len(exists),
+        "exists_over_orbit": all(exists),
+        "largest_min_residual": math.nan,
+        "apex_min_residual": math.nan,
+        "mean_density_lambda": lam,
+        "mean_density_theta_t_deviation_rad": math.nan,
+        "thrust_level_ratio": mean,
+    }
 
 
 # ------------------------------------------------------------------------------------ the stress split
@@ -904,13 +1001,14 @@ def plot_tolerance(result: ToleranceResult, path: Path) -> None:
             mine = [r for r in result.rows if r["parameter"] == grid.name and r["agent"] == label]
             mine = [r for r in mine if r["thrust_law"] == law]
             dodge = (j - (len(lines) - 1) / 2) * min(0.02 / max(len(lines) - 1, 1), 0.006) * span
+            linestyle, marker, fill = LINE_STYLES[law]
             ax.plot(
                 [r["value"] + dodge for r in mine],
                 [r["success_rate"] for r in mine],
-                LINESTYLES.get(law, ":"),
-                marker="o" if law == "bulge_tracking" else "s",
+                linestyle,
+                marker=marker,
                 markersize=4,
-                fillstyle="full" if law == "bulge_tracking" else "none",
+                fillstyle=fill,
                 color=f"C{k}",
                 label=f"{label}, {law}",
             )

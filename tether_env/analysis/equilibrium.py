@@ -77,6 +77,8 @@ _TOL = 1e-10
 _Solver = Callable[[float, "Equilibrium"], "Equilibrium"]
 # Beyond this the probe has turned tail-first; such points are not on the branches traced here.
 _MAX_ATTITUDE = np.radians(150.0)
+# The largest change of the orbiter's altitude per secant step of equilibrium_at_radius, m.
+_MAX_ORBITER_STEP_M = 50e3
 # Branches are traced a little past |lambda| = 1 so that the end points can be bracketed.
 _MAX_TRACE_LAMBDA = 1.5
 
@@ -370,6 +372,55 @@ def equilibrium_at(model: TetherModel, lam: float) -> Equilibrium:
     if lam == 0.0:
         return base
     return trace_branch(base, until=lam).at(lam)[0]
+
+
+def equilibrium_at_radius(
+    base: Equilibrium, radius_m: float, model: TetherModel | None = None, tol_m: float = 1e-3, max_iter: int = 20
+) -> Equilibrium:
+    """The equilibrium at ``base``'s lambda whose probe c.m. sits at ``radius_m`` (m from the planet centre)
+    instead of hanging below an orbiter at ``h_o``: the orbiter's altitude is the unknown, and the thrust
+    that closes the force balance is what an orbiter holding the probe there must apply (the
+    station-keeping law's steady state, :mod:`tether_env.physics.thrust`).
+
+    Parameters
+    ----------
+    base
+        An equilibrium near the one sought (its model, unless ``model`` is given, and its lambda).
+    radius_m
+        The probe's radius, m, > 0.
+    model
+        The model to solve in (e.g. ``base.model.replace(density_scale=1.3)``); ``base.model`` if None.
+    tol_m, max_iter
+        The secant iteration on ``h_o`` stops when the radius is within ``tol_m`` (m), after at most
+        ``max_iter`` solves.
+
+    Raises
+    ------
+    EquilibriumError
+        If an equilibrium solve fails or the radius is not reached in ``max_iter`` solves.
+    """
+    check_range("radius_m", radius_m, 0.0, low_open=True)
+    model = base.model if model is None else model
+    h_o = model.system.h_o
+    eq = solve_equilibrium(model, base.lam, guess=base)
+    h_prev, miss_prev = None, None
+    for _ in range(max_iter):
+        miss = radius_m - float(eq.x[R])
+        if abs(miss) <= tol_m:
+            return eq
+        # The probe hangs almost rigidly below the orbiter: dR_p/dh_o ~ 1, refined by the secant.
+        slope = 1.0 if h_prev is None or miss == miss_prev else (h_o - h_prev) / (miss_prev - miss)
+        h_prev, miss_prev = h_o, miss
+        # A bounded step: far from the solution the secant can overshoot the orbiter below the surface.
+        h_o = h_o + float(np.clip(slope * miss, -_MAX_ORBITER_STEP_M, _MAX_ORBITER_STEP_M))
+        if h_o <= 0.0:
+            break
+        model = model.replace(h_o=h_o)
+        eq = solve_equilibrium(model, base.lam, guess=eq)
+    raise EquilibriumError(
+        f"no equilibrium at radius_m = {radius_m:g} within {tol_m:g} m after {max_iter} solves "
+        f"(last radius {float(eq.x[R]):.1f} m)"
+    )
 
 
 def equilibrium_grid(

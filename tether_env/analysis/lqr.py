@@ -56,6 +56,7 @@ from tether_env.physics.termination import (
     altitude_margin,
     attitude_margin,
 )
+from tether_env.physics.thrust import OPEN_LOOP_THRUST_LAWS
 
 PAPER_Q = (1e8, 1e-1, 10.0, 1.0, 1.0, 1.0, 1.0)
 PAPER_R = 10.0
@@ -326,7 +327,8 @@ def simulate_nonlinear(
     Raises
     ------
     ValueError
-        For a bad ``duration_s``, ``n_points``, ``rtol`` or ``max_altitude_error_m``.
+        For a bad ``duration_s``, ``n_points``, ``rtol`` or ``max_altitude_error_m``, or a plant with the
+        station-keeping thrust (a discrete law: the environment steps it).
     RuntimeError
         If the integrator failed with a finite state.
     """
@@ -336,6 +338,11 @@ def simulate_nonlinear(
     check_range("max_altitude_error_m", max_altitude_error_m, 0.0, low_open=True)
     eq = design.linear_model.equilibrium
     plant = eq.model if plant is None else plant
+    if plant.options.thrust_law not in OPEN_LOOP_THRUST_LAWS:
+        raise ValueError(
+            f"plant thrust_law = {plant.options.thrust_law!r} is not one of {OPEN_LOOP_THRUST_LAWS}: the "
+            "station-keeping level steps once per control period, so run it in the environment"
+        )
     p = pack_params(plant)
     law = _feedback(design)
     r_eq = float(eq.x[R])

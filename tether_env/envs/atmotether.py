@@ -8,9 +8,11 @@ equilibrium at ``lambda = 0.5`` is unstable (a slow radial mode and a fast, ligh
 a 25% diurnal density bulge pushes the probe around once per orbit. The agent commands ``lambda``. The
 orbiter's thrust is part of the plant: by default its along-track part follows the bulge's density cycle
 (``thrust_law="bulge_tracking"``); the paper's controlled case holds it at its equilibrium value
-(``thrust_law="held"``, the paper scenarios' default). An episode is a recovery from the initial offset
-followed by one whole orbit, the bulge's period. The physics is :mod:`tether_env.physics` (the environment
-composes it, it does not compute any).
+(``thrust_law="held"``, the paper scenarios' default); a station-keeping orbiter
+(``thrust_law="station_keeping"``) also follows, with a lag, the tether's measured pull on it, so that its
+thrust matches the drag of an atmosphere denser or thinner than the model's. An episode is a recovery from
+the initial offset followed by one whole orbit, the bulge's period. The physics is
+:mod:`tether_env.physics` (the environment composes it, it does not compute any).
 
 ## Action space
 
@@ -114,8 +116,10 @@ not converted):
 | control_period_s                | 0.5     | time per step, (0, 5]                                         |
 | substeps                        | 5       | RK4 substeps per step, an integer in [1, 1000]                |
 | episode_duration_s              | None    | time limit, > control period; None: 1500 s + one orbit        |
-| thrust_law                      | None    | "bulge_tracking" (default) or "held" (the paper scenarios'    |
-|                                 |         | default): see ``tether_env.physics.params.ModelOptions``      |
+| thrust_law                      | None    | "bulge_tracking" (default), "held" (the paper scenarios'      |
+|                                 |         | default) or "station_keeping" (it follows the tether's pull   |
+|                                 |         | on the orbiter; its time constant and limit are plant         |
+|                                 |         | overrides): see ``tether_env.physics.thrust``                 |
 | max_altitude_error_km           | 40      | termination bound, (0, 60]                                    |
 | action_rate_limit_per_s         | None    | lambda slew limit, > 0                                        |
 | plant_overrides                 | None    | model fields that differ in the simulated plant only, e.g.    |
@@ -228,7 +232,12 @@ from tether_env.envs.observation import (
 )
 from tether_env.envs.validation import check_options, check_seed, validated_action
 from tether_env.physics import core
-from tether_env.physics.model import pack_params, packed_point_positions, with_bulge, with_thrust_law
+from tether_env.physics.model import (
+    pack_params,
+    packed_point_positions,
+    with_bulge,
+    with_thrust_law,
+)
 from tether_env.physics.params import BULGE_AMPLITUDE_RANGE, TetherModel, check_range
 from tether_env.physics.state import LAMBDA, N_STATE, THETA_P, THETA_P_DOT, THETA_T, R
 from tether_env.physics.thrust import ThrustLaw

@@ -74,8 +74,11 @@ def reward(x, lam, x_eq, lam_eq):
 def step_single(x, u, p, dt, n_sub, work, x_eq, obs_scale, state_bound, lam_eq, max_error_m, obs):
     """Advance one environment by one control period in place.
 
-    Returns (tension N, reward, reason code, dynamic pressure Pa).
+    Returns (tension N, reward, reason code, dynamic pressure Pa). A station-keeping orbiter's thrust level
+    ``u[THRUST_Y]`` moves first (:func:`tether_env.physics.core.station_keeping`), so ``u`` persists between
+    steps as the orbiter's state.
     """
+    core.station_keeping(x, u, p, dt * n_sub)
     tension = core.rk4_inplace(x, u, p, dt, n_sub, work)
     observe(x, u[LAMBDA], p, x_eq, obs_scale, state_bound, obs)
     code = termination_code(x, tension, x_eq[R], max_error_m)

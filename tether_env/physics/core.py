@@ -51,12 +51,13 @@ from tether_env.physics.state import (
     THRUST_Y,
     R,
 )
-from tether_env.physics.thrust import BULGE_TRACKING_CODE
+from tether_env.physics.thrust import HELD_CODE, STATION_KEEPING_CODE
 
 #: Names of the scalar slots of the packed parameter vector, in order (:func:`tether_env.physics.model.pack_params`
 #: fills them): the symbols of :mod:`tether_env.physics.params`, then the model options as numbers
 #: (``exact_tether_drag`` 0 or 1, the bulge's ``eps`` and ``phi_b``, the thrust law's kernel code of
-#: :mod:`tether_env.physics.thrust`, the number of quadrature nodes).
+#: :mod:`tether_env.physics.thrust`, the station-keeping law's time constant and thrust limit, the number of
+#: quadrature nodes).
 PARAM_NAMES = (
     "mu",
     "Omega_P",
@@ -79,6 +80,8 @@ PARAM_NAMES = (
     "bulge_eps",
     "bulge_phi",
     "thrust_law",
+    "sk_time",
+    "sk_max_thrust",
     "n_quad",
 )
 # Their indices (the unpacking fails at import if a name is added to one list and not the other).
@@ -104,6 +107,8 @@ PARAM_NAMES = (
     P_BULGE_EPS,
     P_BULGE_PHI,
     P_THRUST_LAW,
+    P_SK_TIME,
+    P_SK_MAX_THRUST,
     P_N_QUAD,
 ) = range(len(PARAM_NAMES))
 #: Where the quadrature follows the scalar slots: N_QUAD nodes (m from A), then N_QUAD weights (m).
@@ -140,12 +145,13 @@ def thrust(x, u, p):
     """The orbiter's thrust ``(T_x, T_y)``, N, LVLH, for the commanded ``u`` (the thrust law of ``p``).
 
     The law is the kernel code at ``p[P_THRUST_LAW]`` (:mod:`tether_env.physics.thrust`). Held (the paper's
-    case): ``u``'s components as they are. Bulge-tracking: the along-track component
+    case): ``u``'s components as they are. Bulge-tracking and station-keeping: the along-track component
     scaled by the bulge factor at the probe's longitude, so that it follows the diurnal change of the drag
-    that it balances at the equilibrium (the orbit-averaged thrust is unchanged; without a bulge the two
-    laws are the same).
+    that it balances at the equilibrium (the orbit-averaged thrust is unchanged; without a bulge the laws
+    are the same). The station-keeping law also moves the level ``u[THRUST_Y]`` itself between control
+    periods (:func:`station_keeping`), not within the right-hand side.
     """
-    if p[P_THRUST_LAW] == BULGE_TRACKING_CODE:
+    if p[P_THRUST_LAW] != HELD_CODE:
         t_y = u[THRUST_Y] * bulge_factor(x[PHI], p)
     else:
         t_y = u[THRUST_Y] + 0.0 * x[R]
@@ -526,6 +532,59 @@ def derivatives(x, u, p, out):
     out[THETA_T_DOT] = q2
     out[THETA_P_DOT] = q3
     return tension
+
+
+@njit(cache=True)
+def station_keeping_target(x, u, p):
+    """The along-track thrust ``T_y`` (N, probe LVLH) with which the orbiter would cancel the tether's pull
+    along its own orbit, for state ``x`` and the inputs ``u`` applied now (the station-keeping law's target,
+    :mod:`tether_env.physics.thrust`), divided by the bulge factor (the law applies its level times it).
+
+    The tether's force on the orbiter is what its motion says: ``m_o a_O - gravity - thrust``, with the
+    orbiter's inertial acceleration ``a_O`` from the generalized accelerations (what an accelerometer and the
+    thrust the orbiter knows it applies measure, or a load cell at the deployer). Its component along the
+    orbiter's prograde horizontal ``(-r_y, r_x) / r`` is cancelled by the thrust's, the radial thrust held.
+    """
+    pos = np.empty((N_POINTS, 2))
+    vel = np.empty((N_POINTS, 2))
+    V = np.empty((N_POINTS, 2, N_DOF))
+    arest = np.empty((N_POINTS, 2))
+    qdd = np.empty(N_DOF)
+    kinematics(x, u[LAMBDA], p, pos, vel, V, arest)
+    accelerations(x, u, p, qdd)
+    ax = arest[PT_O, 0]
+    ay = arest[PT_O, 1]
+    for j in range(N_DOF):
+        ax += V[PT_O, 0, j] * qdd[j]
+        ay += V[PT_O, 1, j] * qdd[j]
+    rx = pos[PT_O, 0]
+    ry = pos[PT_O, 1]
+    m_o = p[P_M_O]
+    gx, gy = _gravity(p[P_MU], m_o, rx, ry)
+    tx, ty = thrust(x, u, p)
+    fx = m_o * ax - gx - tx
+    fy = m_o * ay - gy - ty
+    # (tx, t_y) . t = -f . t with t = (-ry, rx) / r, solved for t_y.
+    return (fx * ry - fy * rx + tx * ry) / rx / bulge_factor(x[PHI], p)
+
+
+@njit(cache=True)
+def station_keeping(x, u, p, dt):
+    """Advance the station-keeping thrust level ``u[THRUST_Y]`` (N) in place over a control period of ``dt``
+    seconds, from the state ``x`` at its start (the law of :mod:`tether_env.physics.thrust`); nothing for
+    the other laws.
+
+    A first-order lag of time constant ``p[P_SK_TIME]`` towards :func:`station_keeping_target`, discretised
+    exactly for a target held over the period, the applied thrust (level times the bulge factor) clipped to
+    ``[0, p[P_SK_MAX_THRUST]]``; a non-finite target leaves the level as it is.
+    """
+    if p[P_THRUST_LAW] != STATION_KEEPING_CODE:
+        return
+    target = station_keeping_target(x, u, p)
+    if not np.isfinite(target):
+        return
+    level = u[THRUST_Y] + (1.0 - np.exp(-dt / p[P_SK_TIME])) * (target - u[THRUST_Y])
+    u[THRUST_Y] = min(max(level, 0.0), p[P_SK_MAX_THRUST] / bulge_factor(x[PHI], p))
 
 
 @njit(cache=True)

@@ -71,6 +71,8 @@ def pack_params(model: TetherModel) -> NDArray[np.float64]:
     head[core.P_BULGE_EPS] = o.bulge_amplitude
     head[core.P_BULGE_PHI] = o.bulge_apex_longitude_rad
     head[core.P_THRUST_LAW] = ThrustLaw.parse(o.thrust_law).code
+    head[core.P_SK_TIME] = o.station_keeping_time_s
+    head[core.P_SK_MAX_THRUST] = o.station_keeping_max_thrust_N
     head[core.P_N_QUAD] = nodes.size
     return np.concatenate([head, nodes, weights])
 
@@ -110,7 +112,8 @@ def with_density_factor(p: NDArray[np.float64], factor: float) -> NDArray[np.flo
 
 def with_thrust_law(p: NDArray[np.float64], law: ThrustLaw | str) -> NDArray[np.float64]:
     """A copy of the packed vector ``p`` with the orbiter's thrust law set (a :class:`ThrustLaw` or its
-    keyword, "held" or "bulge_tracking"; ``ValueError`` naming ``thrust_law`` otherwise)."""
+    keyword, one of :data:`~tether_env.physics.thrust.THRUST_LAWS`; ``ValueError`` naming ``thrust_law``
+    otherwise)."""
     code = ThrustLaw.parse(law).code
     out = p.copy()
     out[core.P_THRUST_LAW] = code

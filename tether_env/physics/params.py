@@ -25,6 +25,9 @@ _TETHER_DRAG_MODELS = ("paper", "exact")
 #: environment's keyword, reset option and randomisation range), closed: beyond 0.9 the bulge's thin side
 #: keeps less than a tenth of the mean density, and no start there can be trimmed.
 BULGE_AMPLITUDE_RANGE = (0.0, 0.9)
+#: The station-keeping thrust's time constants (s) and along-track thrust limits (N) accepted.
+STATION_KEEPING_TIME_RANGE_S = (1.0, 1e5)
+STATION_KEEPING_MAX_THRUST_RANGE_N = (0.0, 1e4)
 #: numpy dtype kinds of real numbers: signed and unsigned integers, floating (not bool, complex, str, object).
 REAL_DTYPE_KINDS = "iuf"
 
@@ -161,9 +164,15 @@ class ModelOptions:
     | bulge_apex_longitude_rad  | phi_b, inertial longitude of the bulge apex                    | finite         |
     | density_scale             | multiplies rho0 (model mismatch studies)                       | (0, 100]       |
     | thrust_law                | "held": the input thrust as it is (the paper's case);          | held,          |
-    |                           | "bulge_tracking": its along-track part times the bulge factor  | bulge_tracking |
-    |                           | 1 + eps cos(phi - phi_b) at the probe's longitude; stored as   |                |
+    |                           | "bulge_tracking": its along-track part times the bulge factor  | bulge_tracking,|
+    |                           | 1 + eps cos(phi - phi_b) at the probe's longitude;             | station_keeping|
+    |                           | "station_keeping": that, with its level following the tether's |                |
+    |                           | pull on the orbiter (:mod:`tether_env.physics.thrust`); stored |                |
+    |                           | as                                                             |                |
     |                           | a :class:`~tether_env.physics.thrust.ThrustLaw` (a str)        |                |
+    | station_keeping_time_s    | the station-keeping law's time constant, s                     | [1, 1e5]       |
+    | station_keeping_max_      | the station-keeping law's largest along-track thrust, N (the   | (0, 1e4]       |
+    | thrust_N                  | propulsion's limit; about twice the 300 km equilibrium's 381 N) |                |
 
     Why ``bulge_tracking``: at the equilibrium the along-track thrust balances the drag, which the bulge
     changes by +/- eps over each orbit. With the thrust held, lambda alone must absorb that imbalance, and
@@ -178,6 +187,8 @@ class ModelOptions:
     bulge_apex_longitude_rad: float = 0.0
     density_scale: float = 1.0
     thrust_law: ThrustLaw = ThrustLaw.HELD
+    station_keeping_time_s: float = 300.0
+    station_keeping_max_thrust_N: float = 800.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "thrust_law", ThrustLaw.parse(self.thrust_law))
@@ -188,6 +199,13 @@ class ModelOptions:
         check_range("bulge_amplitude", self.bulge_amplitude, *BULGE_AMPLITUDE_RANGE)
         check_range("bulge_apex_longitude_rad", self.bulge_apex_longitude_rad)
         check_range("density_scale", self.density_scale, 0.0, 100.0, low_open=True)
+        check_range("station_keeping_time_s", self.station_keeping_time_s, *STATION_KEEPING_TIME_RANGE_S)
+        check_range(
+            "station_keeping_max_thrust_N",
+            self.station_keeping_max_thrust_N,
+            *STATION_KEEPING_MAX_THRUST_RANGE_N,
+            low_open=True,
+        )
 
 
 @dataclass(frozen=True)

@@ -52,7 +52,7 @@ from tether_env.physics import core
 from tether_env.physics.model import DENSITY_FACTOR_RANGE, pack_params, with_density_factor
 from tether_env.physics.params import TetherModel, check_range
 from tether_env.physics.state import N_STATE, PHI, PHI_DOT, THETA_P, THETA_P_DOT, THETA_T, R
-from tether_env.physics.thrust import ThrustLaw
+from tether_env.physics.thrust import OPEN_LOOP_THRUST_LAWS, ThrustLaw
 
 #: The paper's controlled case (Sec. VII).
 PAPER_LAMBDA = 0.5
@@ -448,6 +448,11 @@ class _TrimProblem:
 
     def __init__(self, eq: Equilibrium, thrust_law: ThrustLaw) -> None:
         thrust_law = ThrustLaw.parse(thrust_law)
+        if thrust_law not in OPEN_LOOP_THRUST_LAWS:
+            raise ValueError(
+                f"thrust_law = {thrust_law.value!r} is not one of {OPEN_LOOP_THRUST_LAWS}: a trim holds the thrust "
+                "fixed; the station-keeping steady state is tether_env.analysis.equilibrium.equilibrium_at_radius"
+            )
         self.eq = eq
         self.thrust_law = thrust_law
         self.p_mean = pack_params(eq.model.replace(thrust_law=thrust_law, bulge_amplitude=0.0))

@@ -73,7 +73,7 @@ from tether_env.analysis.timing import RECOVERY_S, orbital_period_s
 from tether_env.physics.model import simulate_ivp
 from tether_env.physics.params import TetherModel
 from tether_env.physics.state import THETA_P, THETA_T, R
-from tether_env.physics.thrust import THRUST_LAWS, ThrustLaw
+from tether_env.physics.thrust import OPEN_LOOP_THRUST_LAWS, ThrustLaw
 from tether_env.provenance import git_commit, package_versions
 from tether_env.reproduction.figures import (
     fig_closed_loop,
@@ -252,17 +252,19 @@ def orbit_section(design: LQRDesign, n_phases: int, out: Path) -> tuple[dict[str
     period = orbital_period_s(eq)
     phases = evenly_spaced_phases(n_phases)
     start = time.perf_counter()
-    sweeps = {law: phase_sweep(design, phases, ORBIT_OFFSETS_M, law, BULGE, ORBIT_RUN_ORBITS) for law in THRUST_LAWS}
+    sweeps = {
+        law: phase_sweep(design, phases, ORBIT_OFFSETS_M, law, BULGE, ORBIT_RUN_ORBITS) for law in OPEN_LOOP_THRUST_LAWS
+    }
     sweep_s = time.perf_counter() - start
     cases = {
         law: orbit_run(design, MECHANISM_PHASE_RAD, MECHANISM_OFFSET_M, law, BULGE, ORBIT_RUN_ORBITS)
-        for law in THRUST_LAWS
+        for law in OPEN_LOOP_THRUST_LAWS
     }
     diagnostics = {
         law: run_diagnostics(case.run, design, orbit_plant(eq.model, law, MECHANISM_PHASE_RAD, BULGE))
         for law, case in cases.items()
     }
-    trims = {law: trim_sweep(eq, TRIM_FACTORS, law) for law in THRUST_LAWS}
+    trims = {law: trim_sweep(eq, TRIM_FACTORS, law) for law in OPEN_LOOP_THRUST_LAWS}
     fold = trim_fold(eq, ThrustLaw.HELD)
     lambdas = [round(-1.0 + 0.01 * i, 2) for i in range(201)]
     curve = [c for c in trim_lambda_curve(eq, lambdas, ThrustLaw.HELD) if c is not None]
@@ -295,7 +297,7 @@ def orbit_section(design: LQRDesign, n_phases: int, out: Path) -> tuple[dict[str
         },
         "trim": {
             "density_factors": list(TRIM_FACTORS),
-            **{law: [t.as_dict() if t is not None else None for t in trims[law]] for law in THRUST_LAWS},
+            **{law: [t.as_dict() if t is not None else None for t in trims[law]] for law in OPEN_LOOP_THRUST_LAWS},
             "held_fold": fold.as_dict() if fold is not None else None,
             "bulge_tracking_fold": tracking_fold.as_dict() if tracking_fold is not None else None,
             "held_branch_in_lambda": [c.as_dict() for c in curve],

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from tether_env.physics.thrust import THRUST_LAWS
+from tether_env.physics.thrust import OPEN_LOOP_THRUST_LAWS
 from tether_env.provenance import short_commit
 
 
@@ -201,7 +201,7 @@ def orbit_markdown(orbit: Mapping[str, Any]) -> list[str]:
         if round(100 * f) % 5:
             continue
         cells = []
-        for law in THRUST_LAWS:
+        for law in OPEN_LOOP_THRUST_LAWS:
             t = trim[law][i]
             cells += (
                 ["none", "-", "-"]

@@ -1,4 +1,4 @@
-"""Tolerance curves: each agent's success against each plant error alone, both thrust laws, paired episodes.
+"""Tolerance curves: each agent's success against each plant error alone, every thrust law, paired episodes.
 
     atmotether tolerance --agents lqr --episodes 8 --out tolerance        (or: python -m scripts.tolerance ...)
 
@@ -8,9 +8,9 @@ r_cp and I_p 0.7-1.3 of the model's; :mod:`agents.workbench.tolerance`) and ever
 reports the success rate, the mean return and the residual oscillation. With the density scale among the
 parameters it also asks, for each density scale, whether a quasi-static trim exists at the equilibrium's
 altitude over the orbit, for each thrust law; with ``--stress-episodes`` above 0 it runs the stress suite and
-splits its results by the drawn perturbations. Writes ``tolerance.csv``, ``tolerance.json``, ``tolerance.png``,
-``tolerance.md`` (the tables), ``episodes.csv``, ``stress_split.csv``, ``stress_episodes.csv`` and ``run.json``.
-A non-empty ``--out`` is refused unless ``--overwrite`` is given.
+splits its results by the drawn perturbations, under each thrust law. Writes ``tolerance.csv``,
+``tolerance.json``, ``tolerance.png``, ``tolerance.md`` (the tables), ``episodes.csv``, ``stress_split.csv``,
+``stress_episodes.csv`` and ``run.json``. A non-empty ``--out`` is refused unless ``--overwrite`` is given.
 """
 
 from __future__ import annotations
@@ -62,8 +62,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--thrust-laws",
-        default="bulge_tracking,held",
-        help="comma-separated: the orbiter's thrust following the bulge (bulge_tracking), held (the paper's), or both",
+        default="bulge_tracking,held,station_keeping",
+        help="comma-separated thrust laws of the orbiter: following the bulge (bulge_tracking), held (the paper's), "
+        "following the tether's pull (station_keeping); the stress split runs under each",
     )
     parser.add_argument("--seed", type=int, default=0, help="master seed of the episodes, >= 0")
     parser.add_argument(
@@ -132,7 +133,7 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
         specs = suite_episodes("stress", args.seed, args.stress_episodes)
         if plan.env_kwargs:
             specs = [tolerance.with_env_kwargs(spec, plan.env_kwargs) for spec in specs]
-        episodes = tolerance.run_specs(plan.agents, specs, plan.workers, desc="stress episodes")
+        episodes = tolerance.run_stress(plan.agents, specs, plan.thrust_laws, plan.workers)
         stress = tolerance.stress_split(specs, episodes)
         stress_rows = tolerance.stress_episode_rows(specs, episodes)
     tolerance.write_tolerance(
