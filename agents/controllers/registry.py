@@ -42,6 +42,8 @@ class AgentKind(enum.Enum):
     RESIDUAL = "residual"
     #: A controller that optimises at run time (a model-predictive controller): neither trained nor shipped.
     PLANNER = "planner"
+    #: Another designed control law beside the reference (the adaptive LQR): neither trained nor shipped.
+    DESIGNED = "designed"
     #: A policy brought from outside the project (``LABEL=module:attribute``).
     EXTERNAL = "external"
 
@@ -114,6 +116,18 @@ def _lqr(env: gym.Env) -> Agent:
     return LQRAgent(env)
 
 
+def _lqr_adaptive(env: gym.Env) -> Agent:
+    from agents.controllers.adaptive import LQRAdaptiveAgent
+
+    return LQRAdaptiveAgent(env)
+
+
+def _nmpc(env: gym.Env) -> Agent:
+    from agents.controllers.nmpc import NMPCAgent
+
+    return NMPCAgent(env)
+
+
 def _trim(env: gym.Env) -> Agent:
     from agents.controllers.trim import TrimAgent
 
@@ -126,6 +140,13 @@ AGENT_SPECS: MappingProxyType[str, AgentSpec] = MappingProxyType(
         for spec in (
             AgentSpec("lqr", AgentKind.REFERENCE, "the LQR built from the environment's linearisation", _lqr),
             AgentSpec("trim", AgentKind.BASELINE, "lambda held at the equilibrium's lambda_eq", _trim),
+            AgentSpec(
+                "lqr_adaptive",
+                AgentKind.DESIGNED,
+                "the LQR with the density scale estimated online and its trim following it",
+                _lqr_adaptive,
+            ),
+            AgentSpec("nmpc", AgentKind.PLANNER, "nonlinear MPC on the CasADi model (needs casadi)", _nmpc),
             AgentSpec("ppo", AgentKind.LEARNED, "PPO policy cloned from the LQR (configs/ppo.yaml)", algorithm="ppo"),
             AgentSpec("sac", AgentKind.LEARNED, "SAC policy (configs/sac.yaml)", algorithm="sac"),
             AgentSpec("tqc", AgentKind.LEARNED, "sb3-contrib TQC policy (configs/tqc.yaml)", algorithm="tqc"),

@@ -172,7 +172,7 @@ def run_task(task: Task) -> list[EpisodeResult]:
     """Run one agent on episodes that share their environment keywords, as one batch
     (:func:`agents.workbench.evaluation.run_episodes`)."""
     agent_name, specs = task
-    if parse_agent(agent_name).kind not in (AgentKind.REFERENCE, AgentKind.BASELINE):
+    if parse_agent(agent_name).kind in (AgentKind.LEARNED, AgentKind.RESIDUAL, AgentKind.EXTERNAL):
         import torch
 
         torch.set_num_threads(1)  # one per worker process: several would oversubscribe the cores

@@ -1,0 +1,169 @@
+"""The nonlinear MPC agent (agents/controllers/nmpc.py): it builds, holds the equilibrium, respects its limits,
+recovers an offset at least about as well as the LQR, falls back and counts it when a solve fails, and refuses
+bad arguments. Skipped without casadi. The agent here runs CasADi's virtual machine (``jit=False``, no
+compiler needed) on a 10-interval horizon so that the file stays under a minute."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("casadi")
+
+import tether_env  # noqa: F401
+from agents.controllers.lqr import LQRAgent
+from agents.controllers.nmpc import NMPCAgent
+from agents.controllers.registry import AGENT_SPECS, AgentKind
+from tether_env.envs.observation import COS_PSI, N_OBS, PREVIOUS_LAMBDA, SIN_PSI
+
+#: A short horizon for the tests: 6 free steps and two blocks of 2 (5 s).
+BLOCKS = (1, 1, 1, 1, 1, 1, 2, 2)
+
+
+@pytest.fixture(scope="module")
+def env() -> gym.Env:
+    return gym.make("AtmoTether-v0", episode_duration_s=600.0)
+
+
+@pytest.fixture(scope="module")
+def agent(env: gym.Env) -> NMPCAgent:
+    return NMPCAgent(env, blocks=BLOCKS, jit=False)
+
+
+def _equilibrium_obs(lam: float) -> np.ndarray:
+    obs = np.zeros(N_OBS, dtype=np.float32)
+    obs[COS_PSI] = 1.0
+    obs[PREVIOUS_LAMBDA] = lam
+    return obs
+
+
+def test_registered_as_a_planner_not_shippable():
+    spec = AGENT_SPECS["nmpc"]
+    assert spec.kind is AgentKind.PLANNER and not spec.shippable
+
+
+def test_builds_from_an_env(agent: NMPCAgent):
+    assert agent.n_intervals == sum(BLOCKS) and agent.n_u == len(BLOCKS)
+    assert agent.horizon_s == pytest.approx(0.5 * sum(BLOCKS))
+    assert agent.max_step == pytest.approx(0.05)
+    # The terminal cost is the discrete LQR's: its closed loop is stable and P is symmetric positive definite.
+    assert np.all(np.abs(agent.terminal_eigenvalues) < 1.0)
+    assert np.all(np.linalg.eigvalsh(agent.P) > 0.0)
+
+
+def test_commands_lambda_eq_at_the_equilibrium():
+    env = gym.make("AtmoTether-v0", bulge_amplitude=0.0, episode_duration_s=60.0)
+    agent = NMPCAgent(env, blocks=BLOCKS, jit=False)
+    lam_eq = agent.lam_eq
+    obs = _equilibrium_obs(lam_eq)
+    for k in range(5):
+        action, _ = agent.predict(obs, episode_start=np.array([k == 0]))
+        assert action.shape == (1,) and action.dtype == np.float32
+        assert abs(float(action[0]) - lam_eq) < 1e-4
+    assert agent.stats["failures"] == 0
+
+
+def test_respects_bounds_and_slew_on_random_observations(agent: NMPCAgent):
+    rng = np.random.default_rng(1)
+    obs = np.zeros((12, N_OBS), dtype=np.float32)
+    obs[:, :7] = rng.uniform(-1.0, 1.0, size=(12, 7))
+    psi = rng.uniform(0.0, 2.0 * np.pi, size=12)
+    obs[:, SIN_PSI], obs[:, COS_PSI] = np.sin(psi), np.cos(psi)
+    obs[:, PREVIOUS_LAMBDA] = rng.uniform(-1.0, 1.0, size=12)
+    obs[:3, PREVIOUS_LAMBDA] = [-1.0, 1.0, 0.98]  # at and near the bounds
+    actions, state = agent.predict(obs, episode_start=np.ones(12, dtype=bool))
+    assert state is None and actions.shape == (12, 1) and actions.dtype == np.float32
+    lam = actions[:, 0].astype(np.float64)
+    assert np.all(np.abs(lam) <= 1.0)
+    assert np.all(np.abs(lam - obs[:, PREVIOUS_LAMBDA]) <= agent.max_step + 1e-6)
+    # A padding row (sin and cos of psi both 0, as the evaluation pads finished episodes) is not solved.
+    solves = agent.stats["solves"]
+    pad, _ = agent.predict(np.zeros(N_OBS, dtype=np.float32))
+    assert float(pad[0]) == pytest.approx(agent.lam_eq) and agent.stats["solves"] == solves
+
+
+def _episode(env: gym.Env, agent, seed: int, offset_km: float) -> tuple[str, np.ndarray, float]:
+    obs, info = env.reset(seed=seed, options={"altitude_offset_km": offset_km})
+    errors, total, start = [info["altitude_error_km"]], 0.0, True
+    while True:
+        action, _ = agent.predict(obs, episode_start=np.array([start]))
+        start = False
+        obs, reward, terminated, truncated, info = env.step(action)
+        errors.append(info["altitude_error_km"])
+        total += reward
+        if terminated or truncated:
+            return info["termination"], np.asarray(errors), total
+
+
+def test_recovers_a_5_km_offset_as_well_as_the_lqr(env: gym.Env, agent: NMPCAgent):
+    agent.reset_stats()
+    reason, errors, total = _episode(env, agent, seed=3, offset_km=5.0)
+    lqr_reason, lqr_errors, lqr_total = _episode(env, LQRAgent(env), seed=3, offset_km=5.0)
+    assert reason == "" and lqr_reason == ""  # both survive the 600 s
+    assert abs(errors[0]) == pytest.approx(5.0, abs=1e-6)
+    assert np.max(np.abs(errors[-200:])) < 1.0  # the error has shrunk below 1 km over the last 100 s
+    assert np.mean(errors[-200:] ** 2) <= np.mean(lqr_errors[-200:] ** 2) * 1.5
+    assert total >= 0.98 * lqr_total  # the return (altitude-first) at least about the LQR's
+    assert agent.stats["failures"] == 0 and agent.stats["resets"] == 1
+    assert len(agent.stats["solve_times_s"]) == len(errors) - 1
+
+
+def test_a_failed_solve_falls_back_and_is_counted(agent: NMPCAgent, monkeypatch):
+    agent.reset_stats()
+    obs = _equilibrium_obs(agent.lam_eq)
+    obs[0] = 0.3  # 3 km high
+    first, _ = agent.predict(obs, episode_start=np.array([True]))  # a plan to fall back on
+    assert agent.stats["failures"] == 0
+    monkeypatch.setattr(agent, "_qp_solve", lambda *args: (None, False))
+    # With a plan: the shifted plan's next lambda.
+    plan_next = agent._shift(agent._plans[0]).u[0]
+    obs[PREVIOUS_LAMBDA] = first[0]
+    second, _ = agent.predict(obs)
+    assert agent.stats["failures"] == 1 and agent.stats["fallback_plan"] == 1
+    assert float(second[0]) == pytest.approx(np.clip(plan_next, first[0] - 0.05, first[0] + 0.05), abs=1e-6)
+    # Without one (a fresh episode): the LQR's command, slew-limited.
+    fresh, _ = agent.predict(obs, episode_start=np.array([True]))
+    assert agent.stats["failures"] == 2 and agent.stats["fallback_lqr"] == 1
+    assert float(fresh[0]) == pytest.approx(float(agent.lqr.act(obs)[0]), abs=1e-6)
+    assert abs(float(fresh[0]) - float(obs[PREVIOUS_LAMBDA])) <= agent.max_step + 1e-6
+
+
+def test_a_new_episode_is_detected_without_episode_start(agent: NMPCAgent):
+    agent.reset_stats()
+    obs = _equilibrium_obs(agent.lam_eq)
+    agent.predict(obs, episode_start=np.array([True]))
+    agent.predict(obs)  # the same phase a step later is 4.75e-4 rad off: continues the plan
+    assert agent.stats["resets"] == 1
+    other = obs.copy()
+    other[SIN_PSI], other[COS_PSI] = 1.0, 0.0  # another bulge phase: another episode
+    agent.predict(other)
+    assert agent.stats["resets"] == 2
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"slew_per_s": 0.0}, r"slew_per_s = 0.*\(0, inf\)"),
+        ({"slew_per_s": "fast"}, r"slew_per_s = 'fast'"),
+        ({"R": -1.0}, r"R = -1.*\(0, inf\)"),
+        ({"tension_floor_N": -5.0}, r"tension_floor_N = -5.*\[0, inf\)"),
+        ({"attitude_bound_rad": 2.0}, r"attitude_bound_rad = 2.*\(0, 1.5708\]"),
+        ({"blocks": ()}, r"blocks = \(\).*>= 1"),
+        ({"blocks": (1, 0)}, r"blocks = \(1, 0\).*>= 1"),
+        ({"blocks": (300, 200)}, r"blocks = \(300, 200\).*\[1, 400\]"),
+        ({"sqp_iterations": 0}, r"sqp_iterations = 0.*\[1, 50\]"),
+        ({"start_iterations": 2.5}, r"start_iterations = 2.5.*\[1, 50\]"),
+        ({"qp_solver": "cplex"}, r"qp_solver = 'cplex' is not one of \('daqp'"),
+        ({"jit": "yes"}, r"jit = 'yes' must be True, False or 'auto'"),
+        ({"Q": (1.0, 2.0)}, r"Q = \[1.0, 2.0\] must be 7 finite weights"),
+    ],
+)
+def test_bad_arguments_raise_value_error_naming_them(env: gym.Env, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        NMPCAgent(env, **{"jit": False, **kwargs})
+
+
+def test_needs_an_atmotether_env():
+    with pytest.raises(ValueError, match="NMPCAgent needs an AtmoTether-v0 environment"):
+        NMPCAgent(gym.make("CartPole-v1"), jit=False)
