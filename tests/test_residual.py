@@ -87,6 +87,7 @@ def test_a_trained_residual_run_loads_as_a_residual_agent(tmp_path):
 
     cfg = load_config("configs/ppo_residual.yaml")
     raw = cfg.raw
+    raw.pop("expert_init", None)  # its expert rollouts and warm-up are tests/test_expert.py's
     raw["AtmoTether-v0"] = {**raw["AtmoTether-v0"], "n_envs": 2, "n_steps": 32, "batch_size": 64, "n_epochs": 1}
     raw["AtmoTether-v0"]["env_kwargs"] = {**raw["AtmoTether-v0"]["env_kwargs"], **SHORT}
     from agents.config import parse_config

@@ -24,6 +24,9 @@ from agents.config import algorithm_class, config_algorithm
 ROOT = Path(__file__).resolve().parents[1]
 ENV = "AtmoTether-v0"
 CONFIGS = sorted((ROOT / "configs").glob("*.yaml"))
+#: The configs the default run trains through the zoo (one on-policy, one off-policy); the others are marked
+#: slow (`python -m pytest -m slow`), so that the default run stays within CI's time.
+ZOO_DEFAULT = ("ppo", "sac")
 OFF_POLICY_STEPS = 50  # vectorised steps past learning_starts: with gradient_steps 2, 100 updates
 
 
@@ -88,7 +91,10 @@ def run_zoo(cwd: Path, algo: str, conf: Path, n_timesteps: int) -> tuple[list[st
     return command, logs
 
 
-@pytest.mark.parametrize("conf", CONFIGS, ids=[c.stem for c in CONFIGS])
+@pytest.mark.parametrize(
+    "conf",
+    [pytest.param(c, id=c.stem, marks=() if c.stem in ZOO_DEFAULT else pytest.mark.slow) for c in CONFIGS],
+)
 def test_the_zoo_trains_the_shipped_config_unchanged(tmp_path, conf):
     algo = config_algorithm(conf)
     n_timesteps = _budget(conf, algo)

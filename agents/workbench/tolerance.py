@@ -986,15 +986,18 @@ def stress_markdown(rows: Sequence[Mapping[str, Any]], n_episodes: int | None = 
 
 def plot_tolerance(result: ToleranceResult, path: Path) -> None:
     """The figure: one panel per parameter, the success rate against the value, one line per agent (colour)
-    and thrust law (solid: bulge_tracking, dashed: held), the nominal value marked. The lines are dodged
-    sideways by a little (at most 2% of the panel's range) so that equal curves stay visible."""
+    and thrust law (solid: bulge_tracking, dashed: held, dotted: station_keeping), the nominal value marked.
+    The lines are dodged sideways by a little (at most 2% of the panel's range) so that equal curves stay
+    visible; with more than four lines the legend sits beside the panels."""
     plan = result.plan
     n = len(plan.grids)
     ncols = min(2, n)
     nrows = math.ceil(n / ncols)
-    fig = Figure(figsize=(5.5 * ncols, 3.6 * nrows), layout="constrained")
-    axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
     lines = [(k, label, law) for k, label in enumerate(plan.labels) for law in plan.thrust_laws]
+    # Many lines: the legend goes beside the panels rather than over the curves.
+    beside = len(lines) > 4
+    fig = Figure(figsize=(5.5 * ncols + (2.6 if beside else 0.0), 3.6 * nrows + 0.4), layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
     for ax, grid in zip(axes, plan.grids, strict=False):
         span = (grid.values[-1] - grid.values[0]) or 1.0
         for j, (k, label, law) in enumerate(lines):
@@ -1020,10 +1023,13 @@ def plot_tolerance(result: ToleranceResult, path: Path) -> None:
         ax.set_title(grid.name)
     for ax in axes[n:]:
         ax.set_visible(False)
-    axes[0].legend(fontsize=8, loc="best")
+    if beside:
+        fig.legend(*axes[0].get_legend_handles_labels(), fontsize=8, loc="outside right upper")
+    else:
+        axes[0].legend(fontsize=8, loc="best")
     duration = plan.env_kwargs.get("episode_duration_s")
     length = "whole-orbit episodes" if duration is None else f"{duration:g}-s episodes"
-    fig.suptitle(f"Success rate: {plan.n_episodes} {length} per point; every line at a point runs the same episodes")
+    fig.suptitle(f"Success rate: {plan.n_episodes} {length} per point\nevery line at a point runs the same episodes")
     fig.savefig(path, dpi=120)
 
 
