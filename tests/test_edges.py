@@ -399,3 +399,22 @@ def test_plain_text_drops_roles_and_literals():
     text = "see :mod:`agents.workbench.runs`, :func:`~agents.files.atomic_write`, ``--out`` and :class:`X <a.B>`::"
     assert plain_text(text) == "see agents.workbench.runs, atomic_write, --out and X:"
     assert plain_text("a `single` one and 0 :: 1") == "a `single` one and 0 :: 1"
+
+
+def test_an_interrupt_inside_the_optimizers_first_step_leaves_a_checkpoint_that_resumes():
+    """Ctrl-C or SIGTERM can land inside Adam's first step, between its state's entries; the interruption's
+    checkpoint forgets such a partial state, so that the resumed run's optimizer initialises it again."""
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    from agents.workbench.training import drop_partial_optimizer_state
+
+    model = PPO("MlpPolicy", gym.make("AtmoTether-v0", episode_duration_s=5.0), n_steps=16, batch_size=16, n_epochs=1)
+    model.learn(16)
+    state = model.policy.optimizer.state
+    parameter = next(iter(state))
+    del state[parameter]["exp_avg_sq"]  # the interrupt came before this entry was made
+    assert drop_partial_optimizer_state(model) == 1 and parameter not in state
+    assert drop_partial_optimizer_state(model) == 0
+    model.learn(16, reset_num_timesteps=False)  # would raise KeyError: 'exp_avg_sq' with the partial state
+    assert set(state[parameter]) == set(state[next(p for p in state if p is not parameter)])

@@ -27,6 +27,7 @@ benchmark).
 from __future__ import annotations
 
 import logging
+import operator
 import shutil
 import signal
 import threading
@@ -213,6 +214,26 @@ class _Checkpoints(BaseCallback):
         return True
 
 
+def drop_partial_optimizer_state(model: Any) -> int:
+    """Forget the optimizer state of any parameter whose state has fewer entries than the others': what an
+    interrupt inside the optimizer's first step leaves (Adam initialises ``step``, ``exp_avg`` and
+    ``exp_avg_sq`` one after the other), which a resumed run would fail on. The optimizer initialises a
+    forgotten state again at its next step. Returns how many were dropped.
+    """
+    state_dicts, _ = model._get_torch_save_params()
+    dropped = 0
+    for name in state_dicts:
+        if not name.endswith("optimizer"):
+            continue
+        optimizer = operator.attrgetter(name)(model)
+        full = max((set(entry) for entry in optimizer.state.values()), key=len, default=set())
+        for parameter, entry in list(optimizer.state.items()):
+            if set(entry) != full:
+                del optimizer.state[parameter]
+                dropped += 1
+    return dropped
+
+
 def _learn(
     model: Any,
     cfg: TrainConfig,
@@ -257,6 +278,7 @@ def _learn(
     except KeyboardInterrupt:
         log.warning("interrupted: saving a checkpoint at %d timesteps", model.num_timesteps)
         with _signals_held():
+            drop_partial_optimizer_state(model)
             runs.save_checkpoint(model, run, clock.elapsed())
             record()
         raise
