@@ -45,12 +45,13 @@ def test_every_subcommand_has_help_from_any_folder(tmp_path, command):
     assert result.stdout.startswith(f"usage: atmotether{' ' + command if command else ''}")
     flags = {  # a command missing here is still checked for its usage line
         None: ["--version", *COMMANDS],
-        "evaluate": ["--agents", "--suite", "--out", "--overwrite", "--seed", "--episodes", "--workers"],
+        "evaluate": ["--agents", "--suite", "--out", "--overwrite", "--seed", "--episodes", "--stride", "--workers"],
         "reproduce": ["--out", "--overwrite", "--orbits", "--orbit-phases"],
         "train": ["--config", "--resume", "--seed", "--timesteps", "--eval-freq", "--no-progress"],
         "ship": ["runs", "--last", "--check-steps"],
         "compare": ["--out", "--overwrite", "--agents", "--lqr-episodes"],
-        "benchmark": ["--json", "--quick", "--overwrite"],
+        "benchmark": ["--json", "--quick", "--overwrite", "--nmpc"],
+        "oracle": ["--suite", "--stride", "--lost", "--knot-steps", "--max-iterations", "--workers", "--out"],
     }.get(command, [])
     for flag in flags:
         assert flag in result.stdout, flag

@@ -107,6 +107,10 @@ def test_recovers_a_5_km_offset_as_well_as_the_lqr(env: gym.Env, agent: NMPCAgen
     assert total >= 0.98 * lqr_total  # the return (altitude-first) at least about the LQR's
     assert agent.stats["failures"] == 0 and agent.stats["resets"] == 1
     assert len(agent.stats["solve_times_s"]) == len(errors) - 1
+    row = agent.episode_statistics(0)  # what the evaluation reports for the episode
+    assert row["planner_failures"] == 0
+    assert 0 < row["solve_time_median_ms"] <= row["solve_time_p99_ms"] <= row["solve_time_max_ms"]
+    assert row["solve_time_max_ms"] == pytest.approx(1e3 * max(agent.stats["solve_times_s"]))
 
 
 def test_a_failed_solve_falls_back_and_is_counted(agent: NMPCAgent, monkeypatch):
@@ -123,8 +127,10 @@ def test_a_failed_solve_falls_back_and_is_counted(agent: NMPCAgent, monkeypatch)
     assert agent.stats["failures"] == 1 and agent.stats["fallback_plan"] == 1
     assert float(second[0]) == pytest.approx(np.clip(plan_next, first[0] - 0.05, first[0] + 0.05), abs=1e-6)
     # Without one (a fresh episode): the LQR's command, slew-limited.
+    assert agent.episode_statistics(0)["planner_failures"] == 1
     fresh, _ = agent.predict(obs, episode_start=np.array([True]))
     assert agent.stats["failures"] == 2 and agent.stats["fallback_lqr"] == 1
+    assert agent.episode_statistics(0)["planner_failures"] == 1  # the fresh episode's own count
     assert float(fresh[0]) == pytest.approx(float(agent.lqr.act(obs)[0]), abs=1e-6)
     assert abs(float(fresh[0]) - float(obs[PREVIOUS_LAMBDA])) <= agent.max_step + 1e-6
 

@@ -183,5 +183,14 @@ def benchmark_table(results: dict[str, Any]) -> str:
         ("  ratio AtmoTether / CartPole", f"{results['ppo_ratio_to_cartpole']:.2f}"),
         ("control period (s) / RK4 substeps per step", f"{results['control_period_s']} / {results['substeps']}"),
     ]
+    if "nmpc" in results:  # agents.controllers.nmpc.time_episode, added by the command's --nmpc
+        t = results["nmpc"]
+        rows += [
+            ("NMPC solve time per step, median / p99 / max (ms)",
+             f"{t['solve_time_median_ms']:.1f} / {t['solve_time_p99_ms']:.1f} / {t['solve_time_max_ms']:.1f}"),
+            (f"NMPC episode of {t['steps']} steps (s), LQR's (s)",
+             f"{t['episode_wall_s']:.1f}, {t['lqr_episode_wall_s']:.2f}"),
+            ("  ratio NMPC / LQR", f"{t['ratio_to_lqr']:.0f}"),
+        ]  # fmt: skip
     width = max(len(r[0]) for r in rows)
     return "\n".join(["| measurement | value |", "|---|---|", *(f"| {name:<{width}} | {v} |" for name, v in rows)])

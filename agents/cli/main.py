@@ -17,6 +17,7 @@ from agents.cli.commands import (
     compare,
     evaluate,
     feasibility,
+    oracle,
     reproduce,
     seeds,
     ship,
@@ -39,6 +40,7 @@ COMMANDS: MappingProxyType[str, ModuleType] = MappingProxyType(
         "compare": compare,
         "benchmark": benchmark,
         "feasibility": feasibility,
+        "oracle": oracle,
         "tolerance": tolerance,
     }
 )

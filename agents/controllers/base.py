@@ -1,6 +1,7 @@
 """What a controller is to the rest of the project: the :class:`Agent` protocol (Stable-Baselines3's
-``predict``), the :class:`Commander` protocol of controllers whose command can be analysed, and
-:func:`task_of`, the one way a controller reads the task it is built for."""
+``predict``), the :class:`Commander` protocol of controllers whose command can be analysed, the
+:class:`PlannerStatistics` protocol of controllers that solve an optimisation each step, and :func:`task_of`,
+the one way a controller reads the task it is built for."""
 
 from __future__ import annotations
 
@@ -41,6 +42,21 @@ class Commander(Protocol):
 
     def command(self, observation: NDArray[Any]) -> NDArray[np.float32]:
         """The lambda command, shape (..., 1), for observations of shape (..., 10)."""
+        ...
+
+
+#: The keys of :meth:`PlannerStatistics.episode_statistics`, in the order the files list them.
+PLANNER_STATISTICS = ("solve_time_median_ms", "solve_time_p99_ms", "solve_time_max_ms", "planner_failures")
+
+
+@runtime_checkable
+class PlannerStatistics(Protocol):
+    """A controller that solves an optimisation every step (the NMPC) and keeps, per batch row, the solve times
+    and failed solves since that row's last ``episode_start``: the evaluation reports them per episode."""
+
+    def episode_statistics(self, row: int) -> dict[str, float]:
+        """:data:`PLANNER_STATISTICS` of batch row ``row``'s current episode: the median, 99th percentile and
+        largest solve time per control step, ms, and the failed solves (NaN and 0 if it has not solved)."""
         ...
 
 

@@ -141,9 +141,14 @@ def interval_function(task: Any, p: NDArray[np.float64] | None = None) -> Any:
     return casadi.Function("interval", [x, lam], [x_next, tension, jac], ["x", "lam"], ["x_next", "tension", "jac"])
 
 
-def compiled(function: Any, cache_dir: Path = DEFAULT_CACHE, flags: Sequence[str] = ("-O1",)) -> Any:
+def compiled(
+    function: Any, cache_dir: Path = DEFAULT_CACHE, flags: Sequence[str] = ("-O1",), jacobian: Any = None
+) -> Any:
     """``function`` generated as C, compiled with the system's ``gcc`` into ``cache_dir`` (keyed by the
     function's serialisation and the flags, so a second build loads it at once) and loaded as an external.
+    ``jacobian``, a function named ``"jac_" + function.name()`` with CasADi's Jacobian signature, goes into
+    the same library, where CasADi finds it for the external's derivatives (without one the external has
+    none).
 
     Raises
     ------
@@ -154,7 +159,9 @@ def compiled(function: Any, cache_dir: Path = DEFAULT_CACHE, flags: Sequence[str
     gcc = shutil.which("gcc")
     if gcc is None:
         raise RuntimeError("jit=True needs gcc on the path")
-    key = hashlib.sha256((function.serialize() + " ".join(flags) + casadi.__version__).encode()).hexdigest()[:20]
+    extra = [] if jacobian is None else [jacobian]
+    serial = "".join(f.serialize() for f in (function, *extra))
+    key = hashlib.sha256((serial + " ".join(flags) + casadi.__version__).encode()).hexdigest()[:20]
     name = f"{function.name()}_{key}"
     library = Path(cache_dir) / f"{name}.so"
     if not library.exists():
@@ -162,7 +169,8 @@ def compiled(function: Any, cache_dir: Path = DEFAULT_CACHE, flags: Sequence[str
         with tempfile.TemporaryDirectory(dir=library.parent) as tmp:
             source = Path(tmp) / f"{name}.c"
             cg = casadi.CodeGenerator(source.name, {"with_header": False})
-            cg.add(function)
+            for f in (function, *extra):
+                cg.add(f)
             cg.generate(tmp + os.sep)
             built = Path(tmp) / f"{name}.so"
             result = subprocess.run(
@@ -347,6 +355,9 @@ class NMPCAgent:
         # The fallback and the initial guess.
         self.lqr = LQRAgent(task, slew_per_s=slew_per_s)
         self._plans: dict[int, _Plan] = {}
+        #: Per batch row, since its last ``episode_start``: solve times, s, and failed solves.
+        self._row_times: dict[int, list[float]] = {}
+        self._row_failures: dict[int, int] = {}
         self.stats: dict[str, Any] = {}
         self.reset_stats()
 
@@ -374,6 +385,25 @@ class NMPCAgent:
             "p99_ms": float(np.percentile(t, 99)),
             "max_ms": float(t.max()),
             "failures": int(self.stats["failures"]),
+        }
+
+    def episode_statistics(self, row: int) -> dict[str, float]:
+        """The solve-time statistics of batch row ``row``'s episode (since its ``episode_start``): median,
+        p99 and max solve time per control step, ms, and the failed solves (the
+        :class:`~agents.controllers.base.PlannerStatistics` protocol)."""
+        t = np.asarray(self._row_times.get(row, []), dtype=float) * 1e3
+        if t.size == 0:
+            return {
+                "solve_time_median_ms": math.nan,
+                "solve_time_p99_ms": math.nan,
+                "solve_time_max_ms": math.nan,
+                "planner_failures": 0,
+            }
+        return {
+            "solve_time_median_ms": float(np.median(t)),
+            "solve_time_p99_ms": float(np.percentile(t, 99)),
+            "solve_time_max_ms": float(t.max()),
+            "planner_failures": int(self._row_failures.get(row, 0)),
         }
 
     def reset(self) -> None:
@@ -533,6 +563,8 @@ class NMPCAgent:
         if float(obs[SIN_PSI]) ** 2 + float(obs[COS_PSI]) ** 2 < 0.5:  # padding, not an observation
             self._plans.pop(row, None)
             return self.lam_eq
+        if fresh or row not in self._row_times:
+            self._row_times[row], self._row_failures[row] = [], 0
         x0 = self.model_state(obs)
         psi0 = float(x0[PHI])
         plan = self._plans.get(row)
@@ -558,6 +590,7 @@ class NMPCAgent:
             self._plans[row] = plan
         else:
             self.stats["failures"] += 1
+            self._row_failures[row] += 1
             if shifted is not None and np.all(np.isfinite(shifted.u)):
                 self.stats["fallback_plan"] += 1
                 lam = float(shifted.u[0])
@@ -570,7 +603,9 @@ class NMPCAgent:
         lam = min(max(lam, -1.0), 1.0)
         if row in self._plans:
             self._plans[row].u[0] = lam
-        self.stats["solve_times_s"].append(time.perf_counter() - start)
+        elapsed = time.perf_counter() - start
+        self.stats["solve_times_s"].append(elapsed)
+        self._row_times[row].append(elapsed)
         return lam
 
     # --- the predictor interface ----------------------------------------------------------------------------
@@ -832,3 +867,37 @@ def main(argv: Sequence[str] | None = None) -> None:
 
 if __name__ == "__main__":
     main()
+
+
+def time_episode(duration_s: float | None = None, seed: int = 0) -> dict[str, float]:
+    """The NMPC's speed on one episode (the nominal suite's first, master ``seed``), against the reference LQR
+    on the same episode in the same run: the solve time per control step (median, p99, max, ms), the
+    episode's wall time and the LQR's, s, and their ratio. ``duration_s`` shortens the episode (None: the
+    whole orbit, the environment's default)."""
+    from agents.workbench.evaluation import run_episode
+    from agents.workbench.suites import suite_episodes
+    from tether_env import ENV_ID
+
+    spec = suite_episodes("nominal", seed, 1)[0]
+    kwargs = {} if duration_s is None else {"episode_duration_s": float(duration_s)}
+    env = gym.make(ENV_ID, max_episode_steps=-1, **kwargs)
+    try:
+        nmpc, lqr = NMPCAgent(env), LQRAgent(env)
+        start = time.perf_counter()
+        result = run_episode(env, nmpc, spec)
+        nmpc_s = time.perf_counter() - start
+        start = time.perf_counter()
+        run_episode(env, lqr, spec)
+        lqr_s = time.perf_counter() - start
+    finally:
+        env.close()
+    return {
+        "steps": result.steps,
+        "solve_time_median_ms": result.solve_time_median_ms,
+        "solve_time_p99_ms": result.solve_time_p99_ms,
+        "solve_time_max_ms": result.solve_time_max_ms,
+        "planner_failures": result.planner_failures,
+        "episode_wall_s": nmpc_s,
+        "lqr_episode_wall_s": lqr_s,
+        "ratio_to_lqr": nmpc_s / lqr_s,
+    }

@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 from scipy import stats
 
 import tether_env  # noqa: F401  (registers AtmoTether-v0)
-from agents.controllers.base import Agent
+from agents.controllers.base import PLANNER_STATISTICS, Agent, PlannerStatistics
 from agents.workbench.suites import SUITE_SPECS, EpisodeSpec
 from tether_env import ENV_ID
 from tether_env.envs import kernels
@@ -86,6 +86,9 @@ class EpisodeResult:
         The bulge apex set by the episode's options; NaN if the environment drew it.
     agent
         The agent's label ("" until the runner labels it).
+    solve_time_median_ms, solve_time_p99_ms, solve_time_max_ms, planner_failures
+        For a planner (:class:`~agents.controllers.base.PlannerStatistics`, the NMPC): the median, 99th
+        percentile and largest solve time per control step, ms, and its failed solves; NaN and 0 otherwise.
     series
         For recorded episodes: ``time_s``, ``altitude_error_km``, ``lambda``, ``theta_p_deg``, ``tension_N``.
     """
@@ -108,6 +111,10 @@ class EpisodeResult:
     scenario: str
     bulge_apex_longitude_rad: float
     agent: str = ""
+    solve_time_median_ms: float = math.nan
+    solve_time_p99_ms: float = math.nan
+    solve_time_max_ms: float = math.nan
+    planner_failures: int = 0
     series: Mapping[str, list[float]] | None = field(default=None, compare=False, repr=False)
 
     def row(self) -> dict[str, Any]:
@@ -137,6 +144,7 @@ EPISODE_COLUMNS = (
     "residual_altitude_oscillation_km",
     "scenario",
     "bulge_apex_longitude_rad",
+    *PLANNER_STATISTICS,
 )
 
 
@@ -173,6 +181,7 @@ def run_episode(env: gym.Env, agent: Predictor, spec: EpisodeSpec) -> EpisodeRes
         info.get("termination", "") if terminated else "",
         {key: np.asarray(value, dtype=float) for key, value in series.items()},
         np.asarray(lams, dtype=float),
+        agent.episode_statistics(0) if isinstance(agent, PlannerStatistics) else None,
     )
 
 
@@ -184,6 +193,7 @@ def episode_result(
     termination: str,
     series: dict[str, NDArray[np.float64]],
     lam: NDArray[np.float64],
+    planner: Mapping[str, float] | None = None,
 ) -> EpisodeResult:
     """The metrics of one finished episode (the module docstring's table), the one place they are computed.
 
@@ -204,6 +214,8 @@ def episode_result(
         (steps + 1 values each).
     lam
         The applied lambda of every step (steps values).
+    planner
+        A planner's :data:`~agents.controllers.base.PLANNER_STATISTICS` for the episode, or None.
 
     Returns
     -------
@@ -246,6 +258,7 @@ def episode_result(
         scenario=spec.scenario,
         bulge_apex_longitude_rad=float(spec.options.get("bulge_apex_longitude_rad", math.nan)),
         series=recorded,
+        **({k: planner[k] for k in PLANNER_STATISTICS} if planner is not None else {}),
     )
 
 
@@ -332,6 +345,7 @@ def _run_block(task: AtmoTetherTask, agent: Predictor, specs: list[EpisodeSpec],
                 kernels.REASONS[batch.codes[i]] if terminated else "",
                 {key: np.ascontiguousarray(store[key][: steps + 1, i]) for key in keys},
                 np.ascontiguousarray(store["lambda_applied"][1 : steps + 1, i]),
+                agent.episode_statistics(i) if isinstance(agent, PlannerStatistics) else None,
             )
         )
     return results
@@ -409,6 +423,8 @@ def aggregate(episodes: Sequence[EpisodeResult]) -> dict[str, Any]:
                 "residual_altitude_oscillation_km",
             )
         }
+    if any(math.isfinite(e.solve_time_median_ms) for e in episodes):
+        extra["planner"] = planner_summary(episodes)
     return {
         "n_episodes": len(episodes),
         "success_rate": float(np.mean([e.success for e in episodes])),
@@ -427,6 +443,18 @@ def aggregate(episodes: Sequence[EpisodeResult]) -> dict[str, Any]:
             for reason in sorted({e.termination for e in episodes if e.termination})
         },
         **extra,
+    }
+
+
+def planner_summary(episodes: Sequence[EpisodeResult]) -> dict[str, float]:
+    """A planner's solve times over a suite's episodes: the median of the episodes' medians, the largest of
+    their 99th percentiles and of their largest times, ms, and the failed solves in all."""
+    solved = [e for e in episodes if math.isfinite(e.solve_time_median_ms)]
+    return {
+        "solve_time_median_ms": float(np.median([e.solve_time_median_ms for e in solved])),
+        "solve_time_p99_ms_worst_episode": float(np.max([e.solve_time_p99_ms for e in solved])),
+        "solve_time_max_ms": float(np.max([e.solve_time_max_ms for e in solved])),
+        "planner_failures": int(sum(e.planner_failures for e in episodes)),
     }
 
 

@@ -137,6 +137,17 @@ def metric_rows(per_agent: dict[str, dict[str, Any]]) -> list[str]:
     if all("normalized_score" in m for m in per_agent.values()):
         cells = [_fmt(m["normalized_score"]) for m in per_agent.values()]
         lines.append(f"| normalised score (trim 0, LQR 100) | {' | '.join(cells)} |")
+    if any("planner" in m for m in per_agent.values()):
+        cells = []
+        for m in per_agent.values():
+            t = m.get("planner")
+            cells.append(
+                "-"
+                if t is None
+                else f"{t['solve_time_median_ms']:.1f} / {t['solve_time_p99_ms_worst_episode']:.1f} ms, "
+                f"{t['planner_failures']} failed"
+            )
+        lines.append(f"| solve time per step: median / worst episode's p99 | {' | '.join(cells)} |")
     terms = [", ".join(f"{k}: {v}" for k, v in m["terminations"].items()) or "none" for m in per_agent.values()]
     return [*lines, f"| terminations | {' | '.join(terms)} |", ""]
 
@@ -284,6 +295,7 @@ def write_evaluation(evaluation: Evaluation, out: Path, command: str = "") -> li
         "labels": list(plan.labels),
         "workers": plan.workers,
         "episodes_per_random_suite": plan.n_episodes,
+        "stride": plan.stride,
         "elapsed_s": evaluation.elapsed_s,
         "git_commit": git_commit(),
         "versions": package_versions(),

@@ -55,6 +55,7 @@ class EvaluationPlan:
     n_episodes: int | None
     workers: int
     specs: tuple[EpisodeSpec, ...]
+    stride: int = 1
 
 
 @dataclass(frozen=True)
@@ -89,6 +90,7 @@ def plan_evaluation(
     workers: int = 1,
     thrust_law: str | None = None,
     anchors: bool = True,
+    stride: int = 1,
 ) -> EvaluationPlan:
     """Check an evaluation before anything runs and list its episodes.
 
@@ -114,6 +116,8 @@ def plan_evaluation(
     anchors
         Add the reference (the LQR) and the baseline (trim) if they are not named, so that every agent is
         paired with the LQR and has a normalised score.
+    stride
+        Run every ``stride``-th episode of each random suite (:func:`~agents.workbench.suites.suite_episodes`).
 
     Returns
     -------
@@ -139,7 +143,9 @@ def plan_evaluation(
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers = {workers!r} must be an integer >= 1")
     specs = tuple(
-        spec for suite in suites for spec in suite_episodes(suite, int(seed), n_episodes, tether_length_km, thrust_law)
+        spec
+        for suite in suites
+        for spec in suite_episodes(suite, int(seed), n_episodes, tether_length_km, thrust_law, stride)
     )
     keywords = {"tether_length_km": tether_length_km, "thrust_law": thrust_law}
     env = gym.make(ENV_ID, **{k: v for k, v in keywords.items() if v is not None})
@@ -148,7 +154,7 @@ def plan_evaluation(
             make_agent(name, env)
     finally:
         env.close()
-    return EvaluationPlan(tuple(agents), labels, tuple(suites), int(seed), n_episodes, workers, specs)
+    return EvaluationPlan(tuple(agents), labels, tuple(suites), int(seed), n_episodes, workers, specs, stride)
 
 
 def _tasks(plan: EvaluationPlan) -> list[Task]:

@@ -220,6 +220,7 @@ def suite_episodes(
     n_episodes: int | None = None,
     tether_length_km: float | None = None,
     thrust_law: str | None = None,
+    stride: int = 1,
 ) -> list[EpisodeSpec]:
     """The episodes of ``suite`` for master ``seed``.
 
@@ -233,8 +234,17 @@ def suite_episodes(
         Overrides a random suite's episode count.
     tether_length_km, thrust_law
         Override the environment's keywords of those names in every episode that is not a named scenario.
+    stride
+        Keep every ``stride``-th episode (indices 0, stride, 2 stride, ...) of the distribution, and every named
+        scenario: a subsample of the same episodes with the same indices, so that it pairs with the whole
+        suite's results. In the orbit suites, whose episodes are in phase-bin order, it is stratified over the
+        bulge phase (one episode per ``stride`` bins).
     """
+    if isinstance(stride, bool) or not isinstance(stride, int | np.integer) or stride < 1:
+        raise ValueError(f"stride = {stride!r} must be an integer >= 1")
     specs = suite_spec(suite).episodes(seed, n_episodes)
+    if stride > 1:
+        specs = [spec for spec in specs if spec.scenario or spec.index % stride == 0]
     changes = {k: v for k, v in (("tether_length_km", tether_length_km), ("thrust_law", thrust_law)) if v is not None}
     if not changes:
         return specs

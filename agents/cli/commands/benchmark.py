@@ -5,7 +5,9 @@
 Prints a table and writes, with ``--json``, the keys ``cartpole_steps_per_s``, ``single_env_steps_per_s``,
 ``single_env_ratio_to_cartpole``, ``vector_env_steps_per_s`` (``{N: value}`` for N = 1, 16, 256, 1024),
 ``rk4_substeps_per_s`` (the batched core at N = 1024), ``ppo_fps`` and ``ppo_fps_cartpole`` (the same PPO
-settings on both), ``ppo_fps_by_torch_threads``, ``control_period_s`` and ``substeps``, plus the machine.
+settings on both), ``ppo_fps_by_torch_threads``, ``control_period_s`` and ``substeps``, plus the machine;
+with ``--nmpc``, ``nmpc``: the NMPC's solve time per control step (median, p99, max, ms) and its whole-orbit
+episode's wall time against the LQR's on the same episode (:func:`agents.controllers.nmpc.time_episode`).
 Each rate is the best of a few repeats, so that a busy moment of the machine does not set it
 (:mod:`tether_env.benchmark`). An existing ``--json`` file is refused unless ``--overwrite`` is given.
 """
@@ -27,6 +29,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
     parser.add_argument("--quick", action="store_true", help="fewer steps and repeats (for tests)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
+    parser.add_argument(
+        "--nmpc",
+        action="store_true",
+        help="also time the nmpc agent on a whole-orbit episode against the LQR on the same episode (about two "
+        "minutes; with --quick, 100 s of it); needs the nmpc extra",
+    )
 
 
 def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
@@ -40,6 +48,11 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
             raise UserError(f"--json {path} exists: give --overwrite to replace it")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     results = run_benchmark(args.quick)
+    if args.nmpc:
+        from agents.controllers.nmpc import time_episode
+
+        logging.getLogger(__name__).info("timing the NMPC on one episode ...")
+        results["nmpc"] = time_episode(100.0 if args.quick else None)
     print("\n" + benchmark_table(results))
     if path is not None:
         try:

@@ -61,6 +61,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--episodes", type=int, default=None, help="episodes per random suite, >= 1 (default: the suite's own, 100)"
     )
     parser.add_argument(
+        "--stride",
+        type=int,
+        default=1,
+        help="run every N-th episode of each random suite (indices 0, N, 2N, ...; paired with the whole suite's; "
+        "stratified over the bulge phase in the orbit suites), >= 1 (default: 1, all)",
+    )
+    parser.add_argument(
         "--workers",
         type=int,
         default=os.cpu_count() or 1,
@@ -88,6 +95,7 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     check_seed("--seed", args.seed)
     check_workers("--workers", args.workers)
     check_at_least("--episodes", args.episodes, 1)
+    check_at_least("--stride", args.stride, 1)
     check_agent_folders("--agents", agents)
     try:  # fail fast, before any worker starts, on a bad environment keyword or an agent that cannot be built
         plan = plan_evaluation(
@@ -98,6 +106,7 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
             args.tether_length_km,
             args.workers,
             args.thrust_law,
+            stride=args.stride,
         )
     except ValueError as err:
         raise UserError(f"{err}") from None

@@ -1,0 +1,85 @@
+"""The best lambda history per episode, known in advance: the trajectory-optimisation oracle (``docs/orbit.md``).
+
+    atmotether oracle --suite orbit_held --lost --out oracle        (or: python -m scripts.oracle ...)
+
+Runs the reference LQR on the suite's episodes (``--stride`` keeps every N-th, as ``evaluate`` does), keeps
+those it loses if ``--lost`` is given, and solves the oracle of each (:mod:`agents.workbench.oracle`: direct
+multiple shooting over the whole episode with IPOPT, then the plan replayed on the environment). Writes
+``progress.jsonl`` (one line per episode as it is solved), ``oracle.json`` (per episode: the LQR's and the
+oracle's outcome and the solve), ``episodes.csv`` (the LQR's
+and the oracle's episodes, the columns of ``evaluate``'s), ``results.json`` and ``results.md`` (both agents on
+the solved episodes, the oracle paired with the LQR), ``oracle.png`` (dh, lambda and tension of the episodes
+the LQR loses, both agents) and ``run.json``. A non-empty ``--out`` is refused unless ``--overwrite`` is given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+from agents.cli.common import (
+    WORKERS_PER_CORE,
+    add_output_arguments,
+    check_at_least,
+    check_seed,
+    check_workers,
+    max_workers,
+    prepare_output_folder,
+)
+from agents.workbench.suites import SUITE_SPECS
+
+log = logging.getLogger(__name__)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags of ``oracle``."""
+    add_output_arguments(parser, Path("oracle"), "the study")
+    parser.add_argument(
+        "--suite",
+        default="orbit_held",
+        choices=[name for name in SUITE_SPECS if name != "stress"] + ["stress"],
+        help="the suite whose episodes are solved (default: orbit_held)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="master seed of the suite's episodes, >= 0")
+    parser.add_argument(
+        "--episodes", type=int, default=None, help="episodes of a random suite, >= 1 (default: the suite's own, 100)"
+    )
+    parser.add_argument("--stride", type=int, default=1, help="solve every N-th episode (as evaluate's), >= 1")
+    parser.add_argument("--lost", action="store_true", help="solve only the episodes the reference LQR loses")
+    parser.add_argument("--knot-steps", type=int, default=4, help="control steps between lambda knots, in [1, 100]")
+    parser.add_argument("--max-iterations", type=int, default=400, help="IPOPT's iteration limit, >= 1")
+    parser.add_argument(
+        "--workers", type=int, default=2, help=f"processes, from 1 to {max_workers()} ({WORKERS_PER_CORE} x the cores)"
+    )
+
+
+def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
+    """Run the study, write the files into ``--out`` and print the table; the results."""
+    from agents.workbench.oracle import OracleSettings, plot_oracle, study, write_study
+
+    check_seed("--seed", args.seed)
+    check_at_least("--episodes", args.episodes, 1)
+    check_at_least("--stride", args.stride, 1)
+    check_workers("--workers", args.workers)
+    settings = OracleSettings(knot_steps=args.knot_steps, max_iterations=args.max_iterations)
+    prepare_output_folder(args.out, args.overwrite)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
+    start = time.time()
+    progress = args.out / "progress.jsonl"
+
+    def record(solved: Any) -> None:  # one line per solved episode, as it comes: a cut-off run keeps them
+        row = {"episode": solved.spec.index, "scenario": solved.spec.scenario, **solved.episode.row(),
+               **solved.summary()}  # fmt: skip
+        with open(progress, "a") as fh:
+            fh.write(json.dumps(row, default=float) + "\n")
+
+    result = study(args.suite, args.seed, args.episodes, args.stride, args.lost, settings, args.workers, record)
+    markdown = write_study(result, args.out, command, time.time() - start)
+    if result.lost:
+        plot_oracle(result, str(args.out / "oracle.png"))
+    print(markdown)
+    return json.loads((args.out / "results.json").read_text())
