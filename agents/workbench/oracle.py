@@ -389,19 +389,21 @@ def solve_episode(
     A_dm = casadi.DM(casadi.Sparsity(n, n_knots, A_csc.indptr.tolist(), A_csc.indices.tolist()), A_csc.data)
     inputs = casadi.horzcat(casadi.DM(start.x), X[:, : n - 1])
     out = step.map(n, "serial")(inputs, casadi.mtimes(A_dm, C).T, casadi.DM(p))
-    lam_steps = out[N_STATE + 1, :].T
+    # Lambda of every step is a variable too, tied to the step's output by an equality: the objective is then
+    # a quadratic of the variables, whose gradient costs nothing (through the map it costs a Jacobian).
+    Lam = casadi.MX.sym("Lam", n)
     dh = (X[R, :].T - float(task.x_eq[R])) / 1e3
-    f = casadi.sum1(casadi.DM(w) * (0.5 * dh**2 + _LAMBDA_WEIGHT * (lam_steps - task.lam_eq) ** 2))
+    f = casadi.sum1(casadi.DM(w) * (0.5 * dh**2 + _LAMBDA_WEIGHT * (Lam - task.lam_eq) ** 2))
     g = casadi.vertcat(
         casadi.vec(casadi.mtimes(casadi.diag(casadi.DM(1.0 / D)), X - out[:N_STATE, :])),
         out[N_STATE, :].T / TENSION_SCALE_N,
-        lam_steps,
-        lam_steps - casadi.vertcat(task.lam_eq, lam_steps[:-1]),
+        Lam - out[N_STATE + 1, :].T,
+        Lam - casadi.vertcat(task.lam_eq, Lam[:-1]),
     )
     floor = settings.tension_floor_N / TENSION_SCALE_N
     zeros = np.zeros(N_STATE * n)
-    lbg = np.concatenate([zeros, np.full(n, floor), -np.ones(n), np.full(n, -max_step)])
-    ubg = np.concatenate([zeros, np.full(n, np.inf), np.ones(n), np.full(n, max_step)])
+    lbg = np.concatenate([zeros, np.full(n, floor), np.zeros(n), np.full(n, -max_step)])
+    ubg = np.concatenate([zeros, np.full(n, np.inf), np.zeros(n), np.full(n, max_step)])
     lbz = np.full((N_STATE, n), -np.inf)
     ubz = np.full((N_STATE, n), np.inf)
     theta_bound, r_bound = settings.attitude_bound_rad, 1e3 * settings.altitude_bound_km
@@ -411,10 +413,10 @@ def solve_episode(
     )
     r_eq = float(task.x_eq[R])
     lbz[R], ubz[R] = (r_eq - r_bound - xs[:, R]) / D[R], (r_eq + r_bound - xs[:, R]) / D[R]
-    lbx = np.concatenate([lbz.ravel(order="F"), np.full(n_knots, -2.0)])
-    ubx = np.concatenate([ubz.ravel(order="F"), np.full(n_knots, 2.0)])
+    lbx = np.concatenate([lbz.ravel(order="F"), np.full(n_knots, -2.0), -np.ones(n)])
+    ubx = np.concatenate([ubz.ravel(order="F"), np.full(n_knots, 2.0), np.ones(n)])
 
-    wv = casadi.vertcat(casadi.vec(Z), C)
+    wv = casadi.vertcat(casadi.vec(Z), C, Lam)
     options = {
         "print_level": 0,
         "max_iter": int(settings.max_iterations),
@@ -426,12 +428,12 @@ def solve_episode(
         **dict(ipopt_options or {}),
     }
     solver = casadi.nlpsol("oracle", "ipopt", {"x": wv, "f": f, "g": g}, {"print_time": False, "ipopt": options})
-    w0 = np.concatenate([zeros, np.clip(knots0, -2.0, 2.0)])
+    w0 = np.concatenate([zeros, np.clip(knots0, -2.0, 2.0), np.clip(lams, -1.0, 1.0)])
     sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     stats = solver.stats()
     wopt = np.asarray(sol["x"]).ravel()
     x_plan = xs + wopt[: N_STATE * n].reshape((n, N_STATE)) * D
-    planned = np.asarray(casadi.Function("lam", [wv], [lam_steps])(wopt)).ravel()
+    planned = np.asarray(casadi.Function("lam", [wv], [out[N_STATE + 1, :].T])(wopt)).ravel()
     lam_plan = _within_limits(planned, task.lam_eq, max_step)
 
     env = gym.make(ENV_ID, **dict(spec.env_kwargs))
