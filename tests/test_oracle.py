@@ -140,3 +140,14 @@ def test_the_oracle_refuses_what_is_outside_its_model():
                 {"max_iterations": 0}, {"tolerance": 1.0}):  # fmt: skip
         with pytest.raises(ValueError, match=next(iter(bad))):
             OracleSettings(**bad)
+
+
+def test_the_command_solves_nothing_where_the_lqr_loses_nothing(tmp_path):
+    """``atmotether oracle --lost`` on the paper suite, which the LQR holds: it writes its files and says so."""
+    from scripts import oracle
+
+    out = tmp_path / "oracle"
+    results = oracle.main(["--suite", "paper", "--lost", "--workers", "1", "--out", str(out)])
+    assert results == {"paper": {}}
+    assert "the LQR loses 0 of them" in (out / "results.md").read_text()
+    assert {p.name for p in out.iterdir()} >= {"oracle.json", "episodes.csv", "results.json", "run.json"}

@@ -601,8 +601,10 @@ def write_study(result: OracleStudy, out: Path, command: str, elapsed_s: float) 
 
     out = Path(out)
     oracle_episodes = [r.episode for r in result.results]
-    per_agent = {"lqr": aggregate(result.reference), "oracle": aggregate(oracle_episodes)}
-    per_agent["oracle"]["paired_return_difference_vs_lqr"] = paired_difference(oracle_episodes, result.reference)
+    per_agent: dict[str, Any] = {}
+    if oracle_episodes:
+        per_agent = {"lqr": aggregate(result.reference), "oracle": aggregate(oracle_episodes)}
+        per_agent["oracle"]["paired_return_difference_vs_lqr"] = paired_difference(oracle_episodes, result.reference)
     (out / "results.json").write_text(json.dumps({result.suite: per_agent}, indent=1, default=float))
     rows = []
     for ref, r in zip(result.reference, result.results, strict=True):
@@ -639,7 +641,7 @@ def write_study(result: OracleStudy, out: Path, command: str, elapsed_s: float) 
         f"{len(result.lost)} of them, the oracle holds {lost_held} of those and {held} of all "
         f"{len(result.results)}. Elapsed {elapsed_s:.0f} s.",
         "",
-        *metric_rows(per_agent),
+        *(metric_rows(per_agent) if per_agent else ["Nothing to solve.", ""]),
         "| episode | apex (rad) | start (km) | LQR | oracle | IPOPT | iterations | solve (s) |",
         "|---|---|---|---|---|---|---|---|",
     ]
