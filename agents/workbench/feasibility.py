@@ -15,6 +15,9 @@ jumps where an episode ends) starts from no correction.
 
 A found history is a proof that one exists (for that episode, under this actuator model); an optimiser that
 finds none is evidence, not proof, that none does.
+
+:mod:`agents.workbench.oracle` is the gradient-based successor (direct multiple shooting over the whole episode
+with IPOPT); this derivative-free search stays until the oracle answers at least what it did (docs/orbit.md).
 """
 
 from __future__ import annotations
