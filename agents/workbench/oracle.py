@@ -34,6 +34,8 @@ the best plan scores.
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -49,7 +51,7 @@ from gymnasium.utils import seeding
 from numpy.typing import NDArray
 
 from agents.controllers.lqr import LQRAgent
-from agents.controllers.nmpc import DEFAULT_CACHE, compiled
+from agents.controllers.nmpc import DEFAULT_CACHE, _casadi, _check_int, compiled
 from agents.workbench.evaluation import EpisodeResult, run_episode
 from agents.workbench.suites import EpisodeSpec
 from tether_env import ENV_ID
@@ -61,6 +63,8 @@ from tether_env.physics.core import P_BULGE_PHI, P_EXACT_TETHER_DRAG, P_N_QUAD, 
 from tether_env.physics.params import check_range
 from tether_env.physics.state import LAMBDA, N_LINEAR_STATE, N_STATE, PHI, THETA_P, R
 from tether_env.physics.thrust import ThrustLaw
+
+log = logging.getLogger(__name__)
 
 #: The reward's weight on (lambda - lambda_eq)^2 (``tether_env.envs.kernels.LAMBDA_COST``).
 _LAMBDA_WEIGHT = kernels.LAMBDA_COST
@@ -109,10 +113,8 @@ class OracleSettings:
     jit: bool = True
 
     def __post_init__(self) -> None:
-        for name, low, high in (("knot_steps", 1, 100), ("max_iterations", 1, 10000)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or not low <= value <= high:
-                raise ValueError(f"{name} = {value!r} must be an integer in [{low}, {high}]")
+        _check_int("knot_steps", self.knot_steps, 1, 100)
+        _check_int("max_iterations", self.max_iterations, 1, 10000)
         check_range("slew_per_s", self.slew_per_s, 0.0, low_open=True)
         check_range("tension_floor_N", self.tension_floor_N, 0.0)
         check_range("attitude_bound_rad", self.attitude_bound_rad, 0.0, math.pi / 2, low_open=True, high_open=True)
@@ -164,17 +166,6 @@ class OracleResult:
             "replay_deviation_km": self.replay_deviation_km,
             "lambda_range": [float(self.lam.min()), float(self.lam.max())],
         }
-
-
-def _casadi() -> Any:
-    from agents.controllers.nmpc import _casadi as load
-
-    return load()
-
-
-#: The packed parameters that select a formula rather than enter one (the thrust law, the tether-drag model,
-#: the quadrature's size): folded into the compiled step as constants, so that its expression keeps one branch.
-STRUCTURAL_PARAMS = (P_THRUST_LAW, P_EXACT_TETHER_DRAG, P_N_QUAD)
 
 
 def lqr_law(lqr: LQRAgent, x: Any, apex: Any) -> Any:
@@ -450,7 +441,7 @@ def solve_episode(
     deviation = float(np.max(np.abs(replay_dh - plan_dh[: replay_dh.size]))) if replay_dh.size else math.nan
     return OracleResult(
         spec=spec,
-        episode=replace_agent(replay, "oracle"),
+        episode=dataclasses.replace(replay, agent="oracle"),
         lam=lam_plan,
         plan_altitude_error_km=plan_dh,
         status=str(stats.get("return_status", "")),
@@ -470,13 +461,6 @@ def _within_limits(lam: NDArray[np.float64], lam_eq: float, max_step: float) -> 
     for k, value in enumerate(lam):
         previous = out[k] = min(max(value, previous - max_step, -1.0), previous + max_step, 1.0)
     return out
-
-
-def replace_agent(result: EpisodeResult, agent: str) -> EpisodeResult:
-    """``result`` labelled ``agent``."""
-    from dataclasses import replace
-
-    return replace(result, agent=agent)
 
 
 def solve_episodes(
@@ -565,25 +549,19 @@ def study(
 ) -> OracleStudy:
     """The LQR on the suite's episodes (every ``stride``-th), then the oracle of each (or of those it loses);
     ``on_result`` as :func:`solve_episodes`'."""
-    from agents.workbench.runner import build_agent, run_labelled
+    from agents.workbench.runner import build_agent, chunks, run_labelled
     from agents.workbench.suites import suite_episodes
 
     specs = suite_episodes(suite, seed, n_episodes, stride=stride)
     specs = [s for s in specs if s.env_kwargs.get("thrust_law") != "station_keeping"]
     reference: list[EpisodeResult] = []
-    groups: dict[str, list[EpisodeSpec]] = {}
-    for spec in specs:
-        groups.setdefault(repr(sorted(spec.env_kwargs.items())), []).append(spec)
-    for group in groups.values():
-        reference += run_labelled(build_agent("lqr", group[0].env_kwargs), "lqr", group)
+    for chunk in chunks(specs):
+        reference += run_labelled(build_agent("lqr", chunk[0].env_kwargs), "lqr", chunk)
     order = {(s.index, s.scenario): i for i, s in enumerate(specs)}
     reference.sort(key=lambda e: order[(e.episode, e.scenario)])
     chosen = [i for i, e in enumerate(reference) if not (lost_only and e.success)]
     solved_specs = [specs[i] for i in chosen]
-    log_progress = f"oracle: {len(solved_specs)} episodes of {suite} on {workers} workers"
-    import logging
-
-    logging.getLogger(__name__).info(log_progress)
+    log.info("oracle: %d episodes of %s on %d workers", len(solved_specs), suite, workers)
     results = solve_episodes(solved_specs, settings, workers, on_result)
     kept = [reference[i] for i in chosen]
     return OracleStudy(suite, kept, results, [k for k, e in enumerate(kept) if not e.success], len(specs), settings)
@@ -691,8 +669,7 @@ def plot_oracle(result: OracleStudy, path: str, max_columns: int = 13) -> None:
     fig, axes = plt.subplots(3, len(picks), figsize=(3.2 * len(picks), 7.5), sharex=True, squeeze=False)
     for col, k in enumerate(picks):
         ref, orc = result.reference[k], result.results[k].episode
-        spec = EpisodeSpec(result.suite, ref.episode, _env_kwargs_of(result, k), ref.seed, _options_of(result, k),
-                           record=True)  # fmt: skip
+        spec = dataclasses.replace(result.results[k].spec, record=True)
         env = gym.make(ENV_ID, **dict(spec.env_kwargs))
         try:
             lqr_run = run_episode(env, LQRAgent(env, slew_per_s=result.settings.slew_per_s), spec)
@@ -720,11 +697,3 @@ def plot_oracle(result: OracleStudy, path: str, max_columns: int = 13) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
-
-
-def _env_kwargs_of(result: OracleStudy, k: int) -> Mapping[str, Any]:
-    return result.results[k].spec.env_kwargs
-
-
-def _options_of(result: OracleStudy, k: int) -> Mapping[str, Any]:
-    return result.results[k].spec.options
