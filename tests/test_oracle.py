@@ -151,3 +151,15 @@ def test_the_command_solves_nothing_where_the_lqr_loses_nothing(tmp_path):
     assert results == {"paper": {}}
     assert "the LQR loses 0 of them" in (out / "results.md").read_text()
     assert {p.name for p in out.iterdir()} >= {"oracle.json", "episodes.csv", "results.json", "run.json"}
+
+
+@pytest.mark.parametrize(
+    "flags, name", [(["--knot-steps", "0"], "knot_steps"), (["--max-iterations", "0"], "max_iterations")]
+)
+def test_the_command_names_a_bad_setting_before_it_runs(tmp_path, flags, name):
+    from agents.errors import UserError
+    from scripts import oracle
+
+    with pytest.raises(UserError, match=name):
+        oracle.main([*flags, "--out", str(tmp_path / "oracle")])
+    assert not (tmp_path / "oracle").exists()  # refused before anything is written

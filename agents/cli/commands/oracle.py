@@ -30,6 +30,7 @@ from agents.cli.common import (
     max_workers,
     prepare_output_folder,
 )
+from agents.errors import UserError
 from agents.workbench.suites import SUITE_SPECS
 
 log = logging.getLogger(__name__)
@@ -65,7 +66,10 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     check_at_least("--episodes", args.episodes, 1)
     check_at_least("--stride", args.stride, 1)
     check_workers("--workers", args.workers)
-    settings = OracleSettings(knot_steps=args.knot_steps, max_iterations=args.max_iterations)
+    try:
+        settings = OracleSettings(knot_steps=args.knot_steps, max_iterations=args.max_iterations)
+    except ValueError as err:
+        raise UserError(f"--knot-steps / --max-iterations: {err}") from None
     prepare_output_folder(args.out, args.overwrite)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     start = time.time()
