@@ -33,6 +33,7 @@ from scipy.optimize import minimize
 
 from agents.controllers.lqr import LQRAgent
 from agents.workbench.evaluation import run_episode
+from agents.workbench.runner import parallel_map
 from agents.workbench.suites import EpisodeSpec
 from tether_env import ENV_ID
 from tether_env.envs.atmotether import RECOVERY_S
@@ -237,16 +238,13 @@ def study(
     """Run the orbit suite with the reference LQR and ``thrust_law``, then optimise a correction for up to
     ``n_cases`` of the episodes it loses, spread evenly over their phases. Returns the number of episodes
     lost, the chosen cases and their results."""
-    from multiprocessing import get_context
-
     lost = failing_cases(thrust_law, seed, workers)
     if not lost:
         return 0, [], []
     picks = sorted({round(i * (len(lost) - 1) / max(n_cases - 1, 1)) for i in range(min(n_cases, len(lost)))})
     cases = [lost[i] for i in picks]
     jobs = [(c, {"thrust_law": thrust_law}, n_knots, max_evaluations) for c in cases]
-    with get_context().Pool(min(workers, len(jobs))) as pool:
-        results = pool.map(_optimise_worker, jobs)
+    results = parallel_map(_optimise_worker, jobs, workers)
     return len(lost), cases, results
 
 

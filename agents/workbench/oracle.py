@@ -53,6 +53,7 @@ from numpy.typing import NDArray
 from agents.controllers.lqr import LQRAgent
 from agents.controllers.nmpc import DEFAULT_CACHE, _casadi, _check_int, compiled
 from agents.workbench.evaluation import EpisodeResult, run_episode
+from agents.workbench.runner import as_finished
 from agents.workbench.suites import EpisodeSpec
 from tether_env import ENV_ID
 from tether_env.analysis.lqr import FAST_STATES, SLOW_STATES
@@ -471,8 +472,6 @@ def solve_episodes(
 ) -> list[OracleResult]:
     """:func:`solve_episode` of every spec, on ``workers`` processes (the compiled step is built first, once),
     in the order of ``specs``; ``on_result`` is called with each result as it comes (a progress file)."""
-    from multiprocessing import get_context
-
     from tqdm import tqdm
 
     if not specs:
@@ -488,19 +487,11 @@ def solve_episodes(
     jobs = [(spec, settings) for spec in specs]
     results: list[OracleResult] = []
     with tqdm(total=len(jobs), desc="oracle", unit="ep") as bar:
-        if workers == 1:
-            solved = map(_solve, jobs)
-        else:
-            pool = get_context().Pool(min(workers, len(jobs)))
-            solved = pool.imap_unordered(_solve, jobs, chunksize=1)
-        for result in solved:
+        for _, result in as_finished(_solve, jobs, workers):
             results.append(result)
             if on_result is not None:
                 on_result(result)
             bar.update(1)
-        if workers != 1:
-            pool.close()
-            pool.join()
     order = {(s.index, s.scenario): i for i, s in enumerate(specs)}
     return sorted(results, key=lambda r: order[(r.spec.index, r.spec.scenario)])
 

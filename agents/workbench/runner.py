@@ -20,9 +20,10 @@ from __future__ import annotations
 import json
 import multiprocessing
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, TypeVar
 
 import gymnasium as gym
 import numpy as np
@@ -42,6 +43,8 @@ from agents.workbench.suites import EpisodeSpec, suite_episodes
 from tether_env import ENV_ID
 
 Task = tuple[str, list[EpisodeSpec]]  # an agent's name and episodes sharing their environment keywords
+Item = TypeVar("Item")
+Result = TypeVar("Result")
 
 
 @dataclass(frozen=True)
@@ -185,6 +188,62 @@ def run_task(task: Task) -> list[EpisodeResult]:
     return run_labelled(build_agent(agent_name, specs[0].env_kwargs), agent_label(agent_name), specs)
 
 
+def run_tasks(
+    tasks: Sequence[Task], workers: int, progress: bool = True, desc: str = "episodes"
+) -> list[EpisodeResult]:
+    """Every task (:func:`run_task`) on ``workers`` processes, with a progress bar of the episodes; the results
+    in the order they finished."""
+    episodes: list[EpisodeResult] = []
+    with tqdm(total=sum(len(specs) for _, specs in tasks), desc=desc, unit="ep", disable=not progress) as bar:
+        for _, group in as_finished(run_task, tasks, workers):
+            episodes += group
+            bar.update(len(group))
+    return episodes
+
+
+def as_finished(
+    function: Callable[[Item], Result], items: Iterable[Item], workers: int
+) -> Iterator[tuple[int, Result]]:
+    """``(i, function(items[i]))`` of every item, computed on ``workers`` fresh processes (one: in this process)
+    and yielded as each finishes.
+
+    The workers are spawned, not forked: a fork copies the locks that this process's threads hold (tqdm's
+    monitor, a pool's own handler threads) without the threads that would release them, and a forked pool was
+    seen to hang for an hour in CI. A worker's exception is raised here; closing the iterator early cancels the
+    items that have not started.
+
+    Parameters
+    ----------
+    function
+        A module-level function (spawned workers import it by name).
+    items
+        Its arguments, each picklable.
+    workers
+        Processes (>= 1); at most one per item is started.
+    """
+    items = list(items)
+    if workers == 1 or len(items) <= 1:
+        yield from enumerate(map(function, items))
+        return
+    pool = ProcessPoolExecutor(min(workers, len(items)), mp_context=multiprocessing.get_context("spawn"))
+    try:
+        pending: dict[Future[Result], int] = {pool.submit(function, item): i for i, item in enumerate(items)}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                yield pending.pop(future), future.result()
+    except BaseException:  # an error, an interrupt or an iterator closed early: do not wait for the rest
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+
+
+def parallel_map(function: Callable[[Item], Result], items: Iterable[Item], workers: int) -> list[Result]:
+    """``[function(item) for item in items]``, computed on ``workers`` fresh processes (:func:`as_finished`)."""
+    results = dict(as_finished(function, items, workers))
+    return [results[i] for i in range(len(results))]
+
+
 def build_agent(name: str, env_kwargs: Mapping[str, Any]) -> Agent:
     """The agent ``name`` (:func:`~agents.controllers.registry.make_agent`) designed for an environment made with
     ``env_kwargs``."""
@@ -237,19 +296,8 @@ def run_evaluation(plan: EvaluationPlan, progress: bool = True) -> Evaluation:
     Evaluation
         Every episode's metrics and the aggregates.
     """
-    tasks = _tasks(plan)
     start = time.time()
-    episodes: list[EpisodeResult] = []
-    with tqdm(total=len(plan.specs) * len(plan.agents), desc="episodes", unit="ep", disable=not progress) as bar:
-        if plan.workers == 1:
-            for task in tasks:
-                episodes += run_task(task)
-                bar.update(len(task[1]))
-        else:
-            with multiprocessing.get_context().Pool(plan.workers) as pool:
-                for group in pool.imap_unordered(run_task, tasks):
-                    episodes += group
-                    bar.update(len(group))
+    episodes = run_tasks(_tasks(plan), plan.workers, progress)
     episodes.sort(key=lambda e: (plan.suites.index(e.suite), plan.labels.index(e.agent), e.episode))
     elapsed = time.time() - start
     return Evaluation(plan, episodes, summarize(episodes, plan.suites, plan.labels), elapsed)

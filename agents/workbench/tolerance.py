@@ -63,7 +63,6 @@ import dataclasses
 import itertools
 import json
 import math
-import multiprocessing
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -74,11 +73,10 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 from scipy import stats
-from tqdm import tqdm
 
 from agents.controllers.registry import agent_label
 from agents.workbench.evaluation import EPISODE_COLUMNS, EpisodeResult, mean_ci95
-from agents.workbench.runner import build_agent, chunks, run_task
+from agents.workbench.runner import build_agent, chunks, parallel_map, run_tasks
 from agents.workbench.suites import EpisodeSpec, suite_seed
 from tether_env.analysis.equilibrium import (
     Equilibrium,
@@ -452,17 +450,7 @@ def run_specs(
     in agent then episode order, and do not depend on ``workers``."""
     tasks = [(agent, chunk) for agent in agents for chunk in chunks(specs)]
     labels = [agent_label(agent) for agent in agents]
-    episodes: list[EpisodeResult] = []
-    with tqdm(total=len(specs) * len(agents), desc=desc or "episodes", unit="ep", disable=not progress) as bar:
-        if workers == 1:
-            for task in tasks:
-                episodes += run_task(task)
-                bar.update(len(task[1]))
-        else:
-            with multiprocessing.get_context().Pool(workers) as pool:
-                for group in pool.imap_unordered(run_task, tasks):
-                    episodes += group
-                    bar.update(len(group))
+    episodes = run_tasks(tasks, workers, progress, desc or "episodes")
     episodes.sort(key=lambda e: (labels.index(e.agent), e.episode))
     return episodes
 
@@ -622,11 +610,7 @@ def steady_states(
     open_loop = [law for law in laws if law in OPEN_LOOP_THRUST_LAWS]
     keys = sorted({key(s, b, law) for s in density_scales for b in [*factors, 1.0] for law in open_loop})
     tasks = [(eq, s, b, law) for s, b, law in keys]
-    if workers == 1:
-        found = [_min_residual(task) for task in tasks]
-    else:
-        with multiprocessing.get_context().Pool(workers) as pool:
-            found = pool.map(_min_residual, tasks)
+    found = parallel_map(_min_residual, tasks, workers)
     search = dict(zip(keys, found, strict=True))
     theta_eq = float(eq.x[1])
     rows = []
