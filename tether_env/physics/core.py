@@ -151,11 +151,15 @@ def thrust(x, u, p):
     are the same). The station-keeping law also moves the level ``u[THRUST_Y]`` itself between control
     periods (:func:`station_keeping`), not within the right-hand side.
     """
+    return thrust_at(u[THRUST_X] + 0.0 * x[R], u[THRUST_Y] + 0.0 * x[R], x[PHI], p)
+
+
+@njit(cache=True)
+def thrust_at(t_x, t_y, phi, p):
+    """:func:`thrust` for the commanded components ``(t_x, t_y)`` (N) with the probe at longitude ``phi``."""
     if p[P_THRUST_LAW] != HELD_CODE:
-        t_y = u[THRUST_Y] * bulge_factor(x[PHI], p)
-    else:
-        t_y = u[THRUST_Y] + 0.0 * x[R]
-    return u[THRUST_X] + 0.0 * x[R], t_y
+        return t_x, t_y * bulge_factor(phi, p)
+    return t_x, t_y
 
 
 @njit(cache=True)
@@ -291,13 +295,8 @@ def _tether_drag(x, ct, st, ax, ay, vax, vay, p, bulge):
             ry = ay + xi * st
             vx = vax - w_t * xi * st + om * ry
             vy = vay + w_t * xi * ct - om * rx
-            along = vx * ct + vy * st
-            nx = vx - along * ct
-            ny = vy - along * st
-            speed = np.sqrt(nx * nx + ny * ny)
             rho = rho0 * altitude_decay(np.sqrt(rx * rx + ry * ry), p)
-            dfx = -k * rho * speed * nx * wq
-            dfy = -k * rho * speed * ny * wq
+            dfx, dfy = normal_drag(vx, vy, ct, st, k * rho * wq)
             fx += dfx
             fy += dfy
             mz += xi * (ct * dfy - st * dfx)
@@ -321,6 +320,28 @@ def _tether_drag(x, ct, st, ax, ay, vax, vay, p, bulge):
     fy = c * (i0 * ax + i1 * ct)
     mz = c * (i1 * (ct * ax + st * ay) + i2)
     return fx, fy, mz
+
+
+@njit(cache=True)
+def normal_drag(vx, vy, ex, ey, k):
+    """Drag ``-k |v_n| v_n`` (N) from the air velocity ``(vx, vy)`` of a tether element along the unit vector
+    ``(ex, ey)``: only the component normal to the tether, ``v_n``, drags; ``k = C_Dt d rho ds / 2``."""
+    along = vx * ex + vy * ey
+    nx = vx - along * ex
+    ny = vy - along * ey
+    speed = np.sqrt(nx * nx + ny * ny)
+    return -k * speed * nx, -k * speed * ny
+
+
+@njit(cache=True)
+def probe_aerodynamics(rho, vx, vy, nx, ny, p):
+    """The probe's aerodynamic forces (N): the sphere's drag at its c.m. (Eq. 5) and the plate's Newtonian
+    normal force at the c.p. (Eq. 6), ``(fsx, fsy, fcx, fcy)``, in the frame of the c.m.'s air velocity
+    ``(vx, vy)`` (m/s) and the plate normal ``(nx, ny)``; ``rho`` is the density at the c.m. (kg/m^3)."""
+    ks = 0.5 * p[P_C_DS] * p[P_A_S] * rho * np.sqrt(vx * vx + vy * vy)
+    vn = vx * nx + vy * ny
+    kp = 0.5 * p[P_C_DP] * p[P_A_P] * rho * vn * _sabs(vn)
+    return -ks * vx, -ks * vy, -kp * nx, -kp * ny
 
 
 @njit(cache=True)
@@ -454,13 +475,9 @@ def _kane(x, u, p):
         bulge = bulge_factor(x[PHI], p)
         rho = density(Rp, x[PHI], p)  # = rho0 * altitude_decay * bulge, the same operations in the same order
         vx, vy = probe_air_velocity(x, p)
-        ks = 0.5 * p[P_C_DS] * p[P_A_S] * rho * np.sqrt(vx * vx + vy * vy)
-        fpx -= ks * vx
-        fpy -= ks * vy
-        vn = vx * cp + vy * sp
-        kp = 0.5 * p[P_C_DP] * p[P_A_P] * rho * vn * _sabs(vn)
-        fcx = -kp * cp
-        fcy = -kp * sp
+        fsx, fsy, fcx, fcy = probe_aerodynamics(rho, vx, vy, cp, sp, p)
+        fpx += fsx
+        fpy += fsy
         dx, dy, m_drag = _tether_drag(x, ct, st, ax, ay, vax, vay, p, bulge)
         ftx += dx
         fty += dy

@@ -243,3 +243,69 @@ class TetherModel:
         """Orbiter, tether and probe together, kg."""
         s = self.system
         return s.m_o + s.eta * s.l_t + s.m_p
+
+
+#: The flexible tether's axial stiffness EA accepted, N: from a soft braid's 1 kN to the 1e11 N that makes it
+#: the rigid rod's stiff limit (the plate mode returns to the rod's value only for EA of order 1e9-1e10 N).
+AXIAL_STIFFNESS_RANGE_N = (1e3, 1e11)
+#: Segments of the bead mesh accepted.
+SEGMENTS_RANGE = (1, 200)
+#: The strain-rate damping's retardation time accepted, s.
+DAMPING_TIME_RANGE_S = (0.0, 10.0)
+
+
+@dataclass(frozen=True)
+class FlexibleTetherParams:
+    """The lumped-mass (bead) tether's own parameters (:mod:`tether_env.physics.bead`); its length, density,
+    diameter and drag coefficient are the rigid model's (:class:`TetherSystemParams`).
+
+    | field            | meaning                                                    | unit | default | allowed     |
+    |------------------|------------------------------------------------------------|------|---------|-------------|
+    | EA               | axial stiffness (Young's modulus times the cross-section)  | N    | 24 kN   | [1e3, 1e11] |
+    | n_segments       | segments from the attachment point to the orbiter          | -    | 20      | [1, 200]    |
+    | damping_time_s   | strain-rate damping: tension EA (strain + tau strain rate) | s    | 0.1     | [0, 10]     |
+    | bottom_segment_m | the longest the segment at the probe may be; the mesh      | m    | 1000    | > 0         |
+    |                  | grows geometrically from it to the orbiter                 |      |         |             |
+
+    Why EA = 24 kN: Table 2's eta = 0.3 kg/km and d = 0.5 mm give a density of 1,528 kg/m^3, which fits an
+    aramid fibre (Kevlar 49: 1,440 kg/m^3, E = 124-131 GPa, strength 3.6 GPa) and not Spectra; E = 120 GPa on
+    the 0.196 mm^2 section is 23.6 kN. A braid of the same fibre is softer (12-20 kN), PBO stiffer (about
+    53 kN). Why a graded mesh: the segment at the probe carries most of the tether's drag (the density falls
+    by e every 8 km of height), and a uniform 30 km segment there puts the probe kilometres too low.
+    """
+
+    EA: float = 24e3
+    n_segments: int = 20
+    damping_time_s: float = 0.1
+    bottom_segment_m: float = 1000.0
+
+    def __post_init__(self) -> None:
+        check_range("EA", self.EA, *AXIAL_STIFFNESS_RANGE_N)
+        low, high = SEGMENTS_RANGE
+        n = self.n_segments
+        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or not low <= n <= high:
+            raise ValueError(f"n_segments = {n!r} must be an integer in [{low}, {high}]")
+        check_range("damping_time_s", self.damping_time_s, *DAMPING_TIME_RANGE_S)
+        check_range("bottom_segment_m", self.bottom_segment_m, 0.0, low_open=True)
+
+    def segment_lengths(self, l_t: float) -> np.ndarray:
+        """The unstretched lengths of the segments (m, shape ``(n_segments,)``, from the probe up), summing to
+        ``l_t``: uniform when ``l_t / n_segments`` is at most ``bottom_segment_m``, otherwise growing by a
+        constant ratio from ``bottom_segment_m`` at the probe."""
+        check_range("l_t", l_t, 0.0, low_open=True)
+        n = int(self.n_segments)
+        if n == 1 or l_t / n <= self.bottom_segment_m:
+            return np.full(n, l_t / n)
+        first = self.bottom_segment_m
+        # The ratio q > 1 with first * (q^n - 1) / (q - 1) = l_t, by bisection (the sum grows with q).
+        low, high = 1.0, 2.0
+        while first * (high**n - 1.0) / (high - 1.0) < l_t:
+            high *= 2.0
+        for _ in range(200):
+            q = 0.5 * (low + high)
+            if first * (q**n - 1.0) / (q - 1.0) < l_t:
+                low = q
+            else:
+                high = q
+        lengths = first * q ** np.arange(n)
+        return lengths * (l_t / lengths.sum())
