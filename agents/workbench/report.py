@@ -134,6 +134,12 @@ def metric_rows(per_agent: dict[str, dict[str, Any]]) -> list[str]:
             d = m.get("paired_return_difference_vs_lqr")
             cells.append("-" if d is None else f"{_fmt(d['mean'])} [{_fmt(d['ci95'][0])}, {_fmt(d['ci95'][1])}]")
         lines.append(f"| return - LQR's, paired | {' | '.join(cells)} |")
+    if any("paired_return_difference_vs_rigid" in m for m in per_agent.values()):
+        cells = []
+        for m in per_agent.values():
+            d = m.get("paired_return_difference_vs_rigid")
+            cells.append("-" if d is None else f"{_fmt(d['mean'])} [{_fmt(d['ci95'][0])}, {_fmt(d['ci95'][1])}]")
+        lines.append(f"| return - the rigid plant's, paired | {' | '.join(cells)} |")
     if all("normalized_score" in m for m in per_agent.values()):
         cells = [_fmt(m["normalized_score"]) for m in per_agent.values()]
         lines.append(f"| normalised score (trim 0, LQR 100) | {' | '.join(cells)} |")
@@ -159,8 +165,9 @@ def _interval(mean: float, ci: Sequence[float], signed: bool = False) -> str:
 
 def summary_markdown(results: dict[str, dict[str, dict[str, Any]]], episodes: Sequence[EpisodeResult]) -> str:
     """One table of every suite and agent, the one the README and the docs publish: per suite the success rate,
-    the mean return with its 95% t-interval, the paired difference to the LQR's with its interval, and the
-    normalised score (trim 0, LQR 100); for the paper suite each scenario's outcome."""
+    the mean return with its 95% t-interval, the paired difference to the LQR's with its interval, the
+    normalised score (trim 0, LQR 100), and on a suite's flexible-plant twin the paired difference to the same
+    agent's return on the rod; for the paper suite each scenario's outcome (on either plant)."""
     agents = list(next(iter(results.values())))
     lines = [
         "| suite | metric | " + " | ".join(agents) + " |",
@@ -168,12 +175,12 @@ def summary_markdown(results: dict[str, dict[str, dict[str, Any]]], episodes: Se
     ]
     for suite, per_agent in results.items():
         n = next(iter(per_agent.values()))["n_episodes"]
-        if suite == "paper":
+        if suite.removesuffix("@flexible") == "paper":
             cells = []
             for agent in agents:
                 mine = [e for e in episodes if e.suite == suite and e.agent == agent]
                 cells.append(" / ".join("held" if e.success else (e.termination or "outside 1 km") for e in mine))
-            lines.append(f"| paper | fig10 / fig11 | {' | '.join(cells)} |")
+            lines.append(f"| {suite} | fig10 / fig11 | {' | '.join(cells)} |")
             scores = [_fmt(m.get("normalized_score", math.nan)) for m in per_agent.values()]
             lines.append(f"| | normalised score | {' | '.join(scores)} |")
             continue
@@ -186,6 +193,13 @@ def summary_markdown(results: dict[str, dict[str, dict[str, Any]]], episodes: Se
             ],
             "normalised score": [_fmt(m.get("normalized_score", math.nan)) for m in per_agent.values()],
         }
+        if any("paired_return_difference_vs_rigid" in m for m in per_agent.values()):
+            rows["return - the rigid plant's, paired [95% CI]"] = [
+                _interval(d["mean"], d["ci95"], signed=True)
+                if (d := m.get("paired_return_difference_vs_rigid"))
+                else ""
+                for m in per_agent.values()
+            ]
         for k, (metric, cells) in enumerate(rows.items()):
             head = f"{suite} ({n})" if k == 0 else ""
             lines.append(f"| {head} | {metric} | {' | '.join(cells)} |")
@@ -296,6 +310,7 @@ def write_evaluation(evaluation: Evaluation, out: Path, command: str = "") -> li
         "workers": plan.workers,
         "episodes_per_random_suite": plan.n_episodes,
         "stride": plan.stride,
+        "plant": plan.plant,
         "elapsed_s": evaluation.elapsed_s,
         "git_commit": git_commit(),
         "versions": package_versions(),

@@ -43,6 +43,10 @@ from agents.workbench.suites import EpisodeSpec, suite_episodes
 from tether_env import ENV_ID
 
 Task = tuple[str, list[EpisodeSpec]]  # an agent's name and episodes sharing their environment keywords
+#: The plants an evaluation can run: the rod, the bead tether, or both on the same episodes.
+PLANTS = ("rigid", "flexible", "both")
+#: What names a suite's episodes on the flexible plant when both plants run (``nominal@flexible``).
+FLEXIBLE_SUFFIX = "@flexible"
 Item = TypeVar("Item")
 Result = TypeVar("Result")
 
@@ -59,6 +63,7 @@ class EvaluationPlan:
     workers: int
     specs: tuple[EpisodeSpec, ...]
     stride: int = 1
+    plant: str = "rigid"
 
 
 @dataclass(frozen=True)
@@ -94,6 +99,7 @@ def plan_evaluation(
     thrust_law: str | None = None,
     anchors: bool = True,
     stride: int = 1,
+    plant: str = "rigid",
 ) -> EvaluationPlan:
     """Check an evaluation before anything runs and list its episodes.
 
@@ -121,6 +127,10 @@ def plan_evaluation(
         paired with the LQR and has a normalised score.
     stride
         Run every ``stride``-th episode of each random suite (:func:`~agents.workbench.suites.suite_episodes`).
+    plant
+        ``"rigid"`` (the rod), ``"flexible"`` (the bead tether, every episode; the agents are still designed
+        on the rigid model) or ``"both"``: each suite on the rod and, as the suite ``<name>@flexible``, on the
+        bead tether, the same episodes, each agent's flexible episodes paired with its rigid ones.
 
     Returns
     -------
@@ -145,11 +155,17 @@ def plan_evaluation(
         raise ValueError(f"seed = {seed!r} must be an integer >= 0")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers = {workers!r} must be an integer >= 1")
+    if plant not in PLANTS:
+        raise ValueError(f"plant = {plant!r} is not one of {list(PLANTS)}")
+    plants = ("rigid", "flexible") if plant == "both" else (plant,)
     specs = tuple(
-        spec
+        spec if kind == "rigid" or plant != "both" else replace(spec, suite=spec.suite + FLEXIBLE_SUFFIX)
         for suite in suites
-        for spec in suite_episodes(suite, int(seed), n_episodes, tether_length_km, thrust_law, stride)
+        for kind in plants
+        for spec in suite_episodes(suite, int(seed), n_episodes, tether_length_km, thrust_law, stride, kind)
     )
+    if plant == "both":
+        suites = [name for suite in suites for name in (suite, suite + FLEXIBLE_SUFFIX)]
     keywords = {"tether_length_km": tether_length_km, "thrust_law": thrust_law}
     env = gym.make(ENV_ID, **{k: v for k, v in keywords.items() if v is not None})
     try:
@@ -157,7 +173,7 @@ def plan_evaluation(
             make_agent(name, env)
     finally:
         env.close()
-    return EvaluationPlan(tuple(agents), labels, tuple(suites), int(seed), n_episodes, workers, specs, stride)
+    return EvaluationPlan(tuple(agents), labels, tuple(suites), int(seed), n_episodes, workers, specs, stride, plant)
 
 
 def _tasks(plan: EvaluationPlan) -> list[Task]:
@@ -274,6 +290,10 @@ def summarize(
             results[suite][label] = aggregate(mine)
             if label != REFERENCE and REFERENCE in labels:
                 results[suite][label]["paired_return_difference_vs_lqr"] = paired_difference(mine, reference)
+            rigid = suite.removesuffix(FLEXIBLE_SUFFIX)
+            if rigid != suite and rigid in suites:  # the same agent on the same episodes of the rod
+                on_rod = [e for e in episodes if e.suite == rigid and e.agent == label]
+                results[suite][label]["paired_return_difference_vs_rigid"] = paired_difference(mine, on_rod)
         if REFERENCE in labels and BASELINE in labels:
             zero, hundred = results[suite][BASELINE]["mean_return"], results[suite][REFERENCE]["mean_return"]
             for metrics in results[suite].values():

@@ -221,6 +221,7 @@ def suite_episodes(
     tether_length_km: float | None = None,
     thrust_law: str | None = None,
     stride: int = 1,
+    plant: str | None = None,
 ) -> list[EpisodeSpec]:
     """The episodes of ``suite`` for master ``seed``.
 
@@ -239,6 +240,9 @@ def suite_episodes(
         scenario: a subsample of the same episodes with the same indices, so that it pairs with the whole
         suite's results. In the orbit suites, whose episodes are in phase-bin order, it is stratified over the
         bulge phase (one episode per ``stride`` bins).
+    plant
+        ``"flexible"``: every episode, the named scenarios too, on the flexible tether (the same seeds and
+        options, so that each pairs with its rigid-plant twin); None or ``"rigid"``: the rod.
     """
     if isinstance(stride, bool) or not isinstance(stride, int | np.integer) or stride < 1:
         raise ValueError(f"stride = {stride!r} must be an integer >= 1")
@@ -246,6 +250,8 @@ def suite_episodes(
     if stride > 1:
         specs = [spec for spec in specs if spec.scenario or spec.index % stride == 0]
     changes = {k: v for k, v in (("tether_length_km", tether_length_km), ("thrust_law", thrust_law)) if v is not None}
-    if not changes:
-        return specs
-    return [spec if spec.scenario else replace(spec, env_kwargs={**spec.env_kwargs, **changes}) for spec in specs]
+    if changes:
+        specs = [spec if spec.scenario else replace(spec, env_kwargs={**spec.env_kwargs, **changes}) for spec in specs]
+    if plant not in (None, "rigid"):
+        specs = [replace(spec, env_kwargs={**spec.env_kwargs, "plant": plant}) for spec in specs]
+    return specs

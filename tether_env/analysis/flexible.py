@@ -290,3 +290,28 @@ def flexible_modes(eq: FlexibleEquilibrium) -> NDArray[np.complex128]:
     """The eigenvalues (1/s) of :func:`flexible_jacobian`, sorted by their imaginary part's size."""
     values = np.linalg.eigvals(flexible_jacobian(eq))
     return values[np.argsort(np.abs(values.imag) + 1e-12 * np.abs(values.real))]
+
+
+def displaced(
+    eq: FlexibleEquilibrium, offset_m: float, d_theta_t: float = 0.0, d_theta_p: float = 0.0, d_rate: float = 0.0
+) -> NDArray[np.float64]:
+    """A start near ``eq`` as the rigid model's episodes start
+    (:meth:`tether_env.envs.atmotether.AtmoTetherTask.start`): the whole configuration moved ``offset_m`` up
+    along the probe's vertical, the tether's shape turned by ``d_theta_t`` about the attachment point, the
+    probe's attitude changed by ``d_theta_p`` (rad) and its rate by ``d_rate`` (rad/s); every point moving
+    with the frame turning at the equilibrium's rate, as the rigid start keeps ``phidot``. A new bead state
+    at ``phi = 0``."""
+    p = pack_params(eq.model)
+    n = eq.tether.n_segments
+    y = eq.y.copy()
+    ax, ay, _, _ = bead.attachment(y, p)
+    beads = y[bead.BEADS : bead.BEADS + 2 * n].reshape(n, 2) - (ax, ay)
+    c, s = np.cos(d_theta_t), np.sin(d_theta_t)
+    beads = beads @ np.array([[c, s], [-s, c]])  # each row turned by d_theta_t
+    y[bead.PX] += offset_m  # the probe at phi = 0: its vertical is x
+    y[bead.PSI] += d_theta_p
+    ax, ay, _, _ = bead.attachment(y, p)
+    y[bead.BEADS : bead.BEADS + 2 * n] = (beads + np.array([ax, ay])).ravel()
+    _rotating(y, eq.omega)
+    y[bead.PSI_DOT] += d_rate
+    return y

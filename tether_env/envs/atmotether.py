@@ -217,6 +217,7 @@ from gymnasium.error import ResetNeeded
 from numpy.typing import NDArray
 
 from tether_env.analysis.equilibrium import Equilibrium, EquilibriumError, equilibrium_at, trim_attitude
+from tether_env.analysis.flexible import displaced, flexible_equilibrium
 from tether_env.analysis.timing import RECOVERY_S, default_episode_s, orbital_period_s
 from tether_env.envs import kernels
 from tether_env.envs.observation import (
@@ -231,14 +232,14 @@ from tether_env.envs.observation import (
     state_deviation,
 )
 from tether_env.envs.validation import check_options, check_seed, validated_action
-from tether_env.physics import core
+from tether_env.physics import bead, core
 from tether_env.physics.model import (
     pack_params,
     packed_point_positions,
     with_bulge,
     with_thrust_law,
 )
-from tether_env.physics.params import BULGE_AMPLITUDE_RANGE, TetherModel, check_range
+from tether_env.physics.params import BULGE_AMPLITUDE_RANGE, FlexibleTetherParams, TetherModel, check_range
 from tether_env.physics.state import LAMBDA, N_STATE, THETA_P, THETA_P_DOT, THETA_T, R
 from tether_env.physics.thrust import ThrustLaw
 
@@ -310,6 +311,11 @@ class AtmoTetherConfig:
     I_p_scale_range: tuple[float, float] | None = None
     untrimmed_start_probability: float = 0.0
     held_thrust_probability: float = 0.0
+    plant: str = "rigid"
+    tether_EA_N: float | None = None
+    tether_segments: int | None = None
+    tether_damping_s: float | None = None
+    tether_substeps: int | None = None
 
     def __post_init__(self) -> None:
         if self.scenario is not None:
@@ -351,6 +357,30 @@ class AtmoTetherConfig:
         if self.plant_overrides is not None:
             _check_overrides(self.plant_overrides, "plant_overrides")
         self._check_randomization()
+        self._check_plant()
+
+    def _check_plant(self) -> None:
+        if not isinstance(self.plant, str) or self.plant not in PLANTS:
+            raise ValueError(f"plant = {self.plant!r} is not one of {list(PLANTS)}")
+        tether = {name: getattr(self, name) for name in _TETHER_KEYWORDS if getattr(self, name) is not None}
+        if self.plant == "rigid":
+            if tether:
+                raise ValueError(f"{sorted(tether)} describe the flexible tether: pass them with plant='flexible'")
+            return
+        self.flexible_tether()  # validates EA, the segments and the damping, naming them
+        n = DEFAULT_TETHER_SUBSTEPS if self.tether_substeps is None else self.tether_substeps
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= 1000:
+            raise ValueError(f"tether_substeps = {n!r} must be an integer in [1, 1000]")
+        if self.resolved("thrust_law") == ThrustLaw.STATION_KEEPING:
+            raise ValueError("thrust_law = 'station_keeping' is not built for plant='flexible'")
+        if "l_t" in (self.plant_overrides or {}):
+            raise ValueError("plant_overrides['l_t'] with plant='flexible': set tether_length_km (the mesh follows it)")
+
+    def flexible_tether(self) -> FlexibleTetherParams:
+        """The flexible tether's parameters (:class:`~tether_env.physics.params.FlexibleTetherParams`) that the
+        ``tether_*`` keywords give, their defaults where None."""
+        given = {"EA": self.tether_EA_N, "n_segments": self.tether_segments, "damping_time_s": self.tether_damping_s}
+        return FlexibleTetherParams(**{k: v for k, v in given.items() if v is not None})
 
     def _check_randomization(self) -> None:
         for name, (low, high) in RANDOMIZATION_LIMITS.items():
@@ -416,6 +446,13 @@ class AtmoTetherConfig:
             return {**_SCENARIO_DEFAULTS, **SCENARIOS[self.scenario]}.get(name, _DEFAULTS[name])
         return _DEFAULTS[name]
 
+
+#: The plants: the paper's rigid rod, or the lumped-mass tether (:mod:`tether_env.physics.bead`).
+PLANTS = ("rigid", "flexible")
+_TETHER_KEYWORDS = ("tether_EA_N", "tether_segments", "tether_damping_s", "tether_substeps")
+#: The flexible plant's RK4 substeps per control period by default: 0.02 s at 0.5 s, where RK4's numerical
+#: damping of the string's plate mode (5.4 rad/s) stays a few per cent of its own.
+DEFAULT_TETHER_SUBSTEPS = 25
 
 _DEFAULTS = MappingProxyType(
     {
@@ -518,6 +555,25 @@ def _check_overrides(overrides: Any, name: str) -> None:
             check_range(f"{name}[{key!r}]", value, *PLANT_OVERRIDE_RANGES[key])
 
 
+def _check_rk4_stable(dt: float, substeps: int, mesh: tuple) -> None:
+    """``ValueError`` naming the flexible tether's keywords unless RK4 at ``dt`` is stable on the bead mesh's
+    fastest axial motion: its frequency is at most ``w`` with ``w^2 = max_i (k_i + k_(i+1)) 2 / m_i``
+    (Gershgorin, springs ``k = EA / l``), and the strain-rate damping adds a real rate ``tau w^2``; RK4 needs
+    both times ``dt`` below about 2.8 (2.5 is asked, a margin)."""
+    lengths, masses, ea, tau = mesh
+    k = ea / lengths
+    load = k + np.append(k[1:], 0.0)
+    w = float(np.sqrt(np.max(2.0 * load / masses)))
+    fastest = max(w, tau * w * w)
+    if fastest * dt > 2.5:
+        needed = math.ceil(fastest * dt * substeps / 2.5)
+        raise ValueError(
+            f"tether_substeps = {substeps} is too few for tether_EA_N = {ea:g} and tether_damping_s = {tau:g}: "
+            f"RK4 is stable on the mesh's fastest axial motion ({fastest:.3g} 1/s) with at least {needed} substeps "
+            "per control period (or a softer tether, or less damping)"
+        )
+
+
 def _check_physical_start(
     x: NDArray[np.float64], derivative: NDArray[np.float64], tension: float, q: float, overrides: dict[str, Any]
 ) -> None:
@@ -552,6 +608,8 @@ class EpisodeStart:
     tension_N: float
     dynamic_pressure_Pa: float
     bulge_amplitude: float
+    y: NDArray[np.float64] | None = None  #: the flexible plant's bead state (None on the rigid plant)
+    segment_tension_N: NDArray[np.float64] | None = None  #: its segments' tensions, from the probe up
 
 
 class AtmoTetherTask:
@@ -585,6 +643,20 @@ class AtmoTetherTask:
         #: Bounds of the reward per step: the altitude term is in [0, 1], |lambda - lambda_eq| <= 1 + |lambda_eq|.
         self.reward_range = (-kernels.LAMBDA_COST * (1.0 + abs(self.lam_eq)) ** 2, 1.0)
         self._plant_params = pack_params(self.model)
+        #: Whether the plant is the flexible tether (the rigid model's state is then what it shows).
+        self.flexible = config.plant == "flexible"
+        if self.flexible:
+            self.tether = config.flexible_tether()
+            #: The flexible plant's own equilibrium at lambda_eq, where its episodes start (with its thrust).
+            self.flexible_equilibrium = flexible_equilibrium(self.model, self.tether, self.lam_eq)
+            lengths = self.tether.segment_lengths(self.model.system.l_t)
+            masses = bead.bead_masses(lengths, self.model.system.eta, self.model.system.m_o)
+            #: ``(lengths, masses, EA, tau)``, as :func:`tether_env.envs.kernels.step_flexible` takes it.
+            self.mesh = (lengths, masses, float(self.tether.EA), float(self.tether.damping_time_s))
+            substeps = config.tether_substeps
+            self.tether_substeps = DEFAULT_TETHER_SUBSTEPS if substeps is None else int(substeps)
+            self.tether_substep_s = self.control_period_s / self.tether_substeps
+            _check_rk4_stable(self.tether_substep_s, self.tether_substeps, self.mesh)
         self.action_space = action_space()
         self.observation_space = observation_space()
 
@@ -631,6 +703,8 @@ class AtmoTetherTask:
             check_range("bulge_apex_longitude_rad", apex)
         if "plant_overrides" in options:
             _check_overrides(options["plant_overrides"], "options['plant_overrides']")
+            if self.flexible and "l_t" in options["plant_overrides"]:
+                raise ValueError("options['plant_overrides']['l_t'] with plant='flexible': the mesh is the task's")
             overrides = {**overrides, **options["plant_overrides"]}
         # The overrides the user asked for (the keyword's and the reset option's), not the randomisation's draws.
         requested = {**(c.plant_overrides or {}), **options.get("plant_overrides", {})}
@@ -650,18 +724,32 @@ class AtmoTetherTask:
             # balance: the plate then starts at the equilibrium attitude, as in the paper's scenarios.
             with contextlib.suppress(EquilibriumError):
                 x[THETA_P] = trim_attitude(x, u, p)
+        trim_change = x[THETA_P] - eq.x[THETA_P]
         x[THETA_T] += d_tt
         x[THETA_P] += d_tp
         x[THETA_P_DOT] += d_rate
         u[LAMBDA] = self.lam_eq
         derivative = np.empty(N_STATE)
         tension = float(core.derivatives(x, u, p, derivative))
+        y = segments = None
+        if self.flexible:
+            # The same start about the flexible plant's own equilibrium, with its thrust; the rod's trim
+            # change of the attitude stands for the string's.
+            feq = self.flexible_equilibrium
+            y = displaced(feq, 1e3 * float(offset), d_tt, trim_change + d_tp, d_rate)
+            u[1:] = feq.thrust
+            lengths, masses, ea, tau = self.mesh
+            segments = np.empty(lengths.size)
+            derivative = np.empty(y.size)
+            bead.derivatives(y, np.array([0.0, *u[1:]]), p, lengths, masses, ea, tau, derivative, segments)
+            bead.to_rigid(y, p, x)
+            tension = float(segments[0])
         obs = np.zeros(N_OBS, dtype=np.float32)
         kernels.observe(x, self.lam_eq, p, self.x_eq, OBSERVATION_SCALE, STATE_BOUND, obs)
         q = float(core.dynamic_pressure(x, p))
         if requested:
             _check_physical_start(x, derivative, tension, q, requested)
-        return EpisodeStart(x, u, p, obs, tension, q, float(amplitude))
+        return EpisodeStart(x, u, p, obs, tension, q, float(amplitude), y, segments)
 
     def _draw_randomization(
         self, rng: np.random.Generator, amplitude: float, overrides: dict[str, float]
@@ -696,11 +784,13 @@ class AtmoTetherTask:
         q: float | NDArray,
         bulge_amplitude: float | NDArray,
         code: int | NDArray,
+        segments: NDArray | None = None,
     ) -> dict[str, Any]:
         """The quantities of ``info`` (the module docstring's table) for one environment (``x`` (8,), the
         rest scalars) or a batch (``x`` (N, 8), the rest (N,)); ``q`` is the dynamic pressure, ``code`` the
-        termination code of :mod:`tether_env.physics.termination` (``RUNNING`` after a reset). The same keys
-        every step; the values are new objects: later steps do not change them."""
+        termination code of :mod:`tether_env.physics.termination` (``RUNNING`` after a reset); on the
+        flexible plant ``segments`` are the segments' tensions ((n_segments,) or (N, n_segments)). The same
+        keys every step; the values are new objects: later steps do not change them."""
         xt = x.T
         info = {
             "time_s": steps * self.control_period_s,
@@ -714,6 +804,11 @@ class AtmoTetherTask:
             "bulge_amplitude": bulge_amplitude,
             "termination": _REASON_NAMES[code] if x.ndim > 1 else kernels.REASONS[code],
         }
+        if self.flexible:  # the flexible plant's segment tensions (N,) or (B, N)
+            top = segments[..., -1]
+            info["tension_orbiter_N"] = float(top) if x.ndim == 1 else top
+            slack = np.any(segments <= 0.0, axis=-1)
+            info["slack"] = bool(slack) if x.ndim == 1 else slack
         if x.ndim > 1:  # a batch: its columns are views of arrays that the next step changes
             return {key: np.array(value) for key, value in info.items()}
         return info
@@ -745,6 +840,12 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._bulge_amplitude = 0.0
         self._obs = np.zeros(N_OBS, dtype=np.float32)
         self._work = np.empty((5, N_STATE))
+        self._y: NDArray[np.float64] | None = None  # the flexible plant's bead state
+        self._segments: NDArray[np.float64] | None = None
+        if self.task.flexible:
+            self._y = self.task.flexible_equilibrium.y.copy()
+            self._segments = self.task.flexible_equilibrium.tensions.copy()
+            self._work = np.empty((5, self._y.size))
         self._tension = 0.0
         self._q = 0.0
         self._steps = 0
@@ -763,6 +864,7 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._reset_needed = "the last reset() raised an error"
         start = self.task.start(self.np_random, options)
         self._x, self._u, self._p, self._obs = start.x, start.u, start.p, start.observation
+        self._y, self._segments = start.y, start.segment_tension_N
         self._tension, self._q = start.tension_N, start.dynamic_pressure_Pa
         self._bulge_amplitude = start.bulge_amplitude
         self._steps = 0
@@ -780,20 +882,16 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             raise ResetNeeded(f"AtmoTether-v0: {self._reset_needed}; call reset() before step()")
         t = self.task
         self._u[LAMBDA] = t.applied_lambda(validated_action(action), self._u[LAMBDA])
-        tension, reward, code, q = kernels.step_single(
-            self._x,
-            self._u,
-            self._p,
-            t.substep_s,
-            t.substeps,
-            self._work,
-            t.x_eq,
-            OBSERVATION_SCALE,
-            STATE_BOUND,
-            t.lam_eq,
-            t.max_error_m,
-            self._obs,
-        )
+        shared = (t.x_eq, OBSERVATION_SCALE, STATE_BOUND, t.lam_eq, t.max_error_m, self._obs)
+        if t.flexible:
+            tension, reward, code, q = kernels.step_flexible(
+                self._y, self._x, self._u, self._p, t.mesh, t.tether_substep_s, t.tether_substeps, self._work,
+                self._segments, *shared,
+            )  # fmt: skip
+        else:
+            tension, reward, code, q = kernels.step_single(
+                self._x, self._u, self._p, t.substep_s, t.substeps, self._work, *shared
+            )
         self._tension = float(tension)
         self._q = float(q)
         self._steps += 1
@@ -832,7 +930,14 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     def _info(self) -> dict[str, Any]:
         return self.task.info(
-            self._x, self._u[LAMBDA], self._tension, self._steps, self._q, self._bulge_amplitude, self._code
+            self._x,
+            self._u[LAMBDA],
+            self._tension,
+            self._steps,
+            self._q,
+            self._bulge_amplitude,
+            self._code,
+            self._segments,
         )
 
     def _render_view(self) -> dict[str, Any]:

@@ -5,7 +5,9 @@ One function, :func:`step_single`, computes the observation, the reward and the 
 AtmoTether-v0 (the formulas are documented in :mod:`tether_env.envs.atmotether`, the observation's layout is
 :mod:`tether_env.envs.observation`); the single environment, the Gymnasium vector environment and the
 Stable-Baselines3 VecEnv all call it, so they cannot drift apart. The physics is
-:func:`tether_env.physics.core.rk4_inplace`.
+:func:`tether_env.physics.core.rk4_inplace`; on the flexible plant (``plant="flexible"``) it is
+:func:`tether_env.physics.bead.rk4_inplace`, through :func:`step_flexible`, which shows the bead state as the
+rigid model's and then observes, rewards and terminates with the same functions.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import math
 from numba import njit, prange
 
 from tether_env.envs.observation import COS_PSI, PREVIOUS_LAMBDA, SIN_PSI
-from tether_env.physics import core
+from tether_env.physics import bead, core
 from tether_env.physics.state import LAMBDA, N_LINEAR_STATE, PHI, R
 from tether_env.physics.termination import (
     ALTITUDE_ERROR,
@@ -41,6 +43,9 @@ __all__ = [
     "reward",
     "step_batch",
     "step_batch_serial",
+    "step_flexible",
+    "step_flexible_batch",
+    "step_flexible_batch_serial",
     "step_single",
 ]
 
@@ -112,3 +117,68 @@ def step_batch_serial(active, X, U, P, work, OBS, task, results):
     """:func:`step_batch` on one thread, for small batches where starting threads costs more than it saves."""
     for i in range(X.shape[0]):
         _step_row(i, active, X, U, P, work, OBS, task, results)
+
+
+@njit(cache=True)
+def step_flexible(
+    y, x, u, p, mesh, dt, n_sub, work, seg_tension, x_eq, obs_scale, state_bound, lam_eq, max_error_m, obs
+):
+    """:func:`step_single` on the flexible plant (:mod:`tether_env.physics.bead`): advance the bead state
+    ``y`` one control period in place, with the attachment point sliding at a constant rate from where it
+    was to ``u[LAMBDA]``, then show it as the rigid model's state ``x`` (the chord as the tether angle), which
+    the observation, the reward and the termination read as on the rigid plant. ``mesh = (lengths, masses,
+    EA, tau)``; the segments' tensions go into ``seg_tension``, and the tension returned is the one at the
+    probe (zero: slack).
+    """
+    lengths, masses, ea, tau = mesh
+    lam = u[LAMBDA]
+    u[LAMBDA] = (lam - y[bead.LAM]) / (dt * n_sub)  # the bead model's input is the attachment point's rate
+    bead.rk4_inplace(y, u, p, lengths, masses, ea, tau, dt, n_sub, work, seg_tension)
+    u[LAMBDA] = lam
+    y[bead.LAM] = lam
+    bead.to_rigid(y, p, x)
+    observe(x, lam, p, x_eq, obs_scale, state_bound, obs)
+    tension = seg_tension[0]
+    code = termination_code(x, tension, x_eq[R], max_error_m)
+    q = core.dynamic_pressure(x, p) if code != NON_FINITE else math.nan
+    return tension, reward(x, lam, x_eq, lam_eq), code, q
+
+
+@njit(cache=True)
+def _step_flexible_row(i, active, Y, X, U, P, work, T, OBS, task, mesh, results):
+    if active[i]:
+        dt, n_sub, x_eq, obs_scale, state_bound, lam_eq, max_error_m = task
+        tension, rewards, reasons, q = results
+        tension[i], rewards[i], reasons[i], q[i] = step_flexible(
+            Y[i],
+            X[i],
+            U[i],
+            P[i],
+            mesh,
+            dt,
+            n_sub,
+            work[i],
+            T[i],
+            x_eq,
+            obs_scale,
+            state_bound,
+            lam_eq,
+            max_error_m,
+            OBS[i],
+        )
+
+
+@njit(cache=True, parallel=True)
+def step_flexible_batch(active, Y, X, U, P, work, T, OBS, task, mesh, results):
+    """:func:`step_flexible` for the active rows of a batch, rows in parallel: bead states ``Y``, the rigid
+    states they show ``X``, segment tensions ``T`` (B, N); ``task`` and ``results`` as :func:`step_batch`'s,
+    ``mesh`` as :func:`step_flexible`'s."""
+    for i in prange(Y.shape[0]):
+        _step_flexible_row(i, active, Y, X, U, P, work, T, OBS, task, mesh, results)
+
+
+@njit(cache=True)
+def step_flexible_batch_serial(active, Y, X, U, P, work, T, OBS, task, mesh, results):
+    """:func:`step_flexible_batch` on one thread."""
+    for i in range(Y.shape[0]):
+        _step_flexible_row(i, active, Y, X, U, P, work, T, OBS, task, mesh, results)

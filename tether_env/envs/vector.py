@@ -80,6 +80,13 @@ class TetherBatch:
         self.bulge_amplitude = np.zeros(n)
         self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
         self._step = kernels.step_batch if n >= _PARALLEL_FROM else kernels.step_batch_serial
+        if task.flexible:  # the bead states, and the rigid states X they show
+            y0 = task.flexible_equilibrium.y
+            self.Y = np.tile(y0, (n, 1))
+            self.segments = np.tile(task.flexible_equilibrium.tensions, (n, 1))
+            self.work = np.empty((n, 5, y0.size))
+            parallel = n >= _PARALLEL_FROM
+            self._step_flexible = kernels.step_flexible_batch if parallel else kernels.step_flexible_batch_serial
         #: Steps after which an episode is truncated (the task's time limit unless a caller shortens it).
         self.max_steps = task.max_steps
 
@@ -96,6 +103,9 @@ class TetherBatch:
         start = self.task.start(self.rngs[i], options)
         self.X[i] = start.x
         self.U[i] = start.u
+        if self.task.flexible:
+            self.Y[i] = start.y
+            self.segments[i] = start.segment_tension_N
         self._set_params(i, start.p)
         self.obs[i] = start.observation
         self.tension[i] = start.tension_N
@@ -117,17 +127,23 @@ class TetherBatch:
         """Advance the ``active`` environments one period with attachment points ``lam`` (already valid)."""
         t = self.task
         self.U[active, LAMBDA] = lam[active]
-        shared = (t.substep_s, t.substeps, t.x_eq, OBSERVATION_SCALE, STATE_BOUND, t.lam_eq, t.max_error_m)
-        self._step(
-            active,
-            self.X,
-            self.U,
-            self.P,
-            self.work,
-            self.obs,
-            shared,
-            (self.tension, self.rewards, self.codes, self.q),
-        )
+        results = (self.tension, self.rewards, self.codes, self.q)
+        if t.flexible:
+            shared = (
+                t.tether_substep_s,
+                t.tether_substeps,
+                t.x_eq,
+                OBSERVATION_SCALE,
+                STATE_BOUND,
+                t.lam_eq,
+                t.max_error_m,
+            )
+            self._step_flexible(
+                active, self.Y, self.X, self.U, self.P, self.work, self.segments, self.obs, shared, t.mesh, results
+            )
+        else:
+            shared = (t.substep_s, t.substeps, t.x_eq, OBSERVATION_SCALE, STATE_BOUND, t.lam_eq, t.max_error_m)
+            self._step(active, self.X, self.U, self.P, self.work, self.obs, shared, results)
         self.steps[active] += 1
 
     def terminated(self) -> NDArray[np.bool_]:
@@ -138,8 +154,9 @@ class TetherBatch:
 
     def info_arrays(self) -> dict[str, NDArray]:
         """The single environment's ``info`` quantities, one array of N each (the task's one builder)."""
+        segments = self.segments if self.task.flexible else None
         return self.task.info(
-            self.X, self.U[:, LAMBDA], self.tension, self.steps, self.q, self.bulge_amplitude, self.codes
+            self.X, self.U[:, LAMBDA], self.tension, self.steps, self.q, self.bulge_amplitude, self.codes, segments
         )
 
     def validated_actions(self, actions: Any) -> NDArray[np.float64]:

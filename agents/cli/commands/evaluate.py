@@ -83,6 +83,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=["held", "bulge_tracking"],
         help="the orbiter's thrust in the random suites (default: the environment's, bulge_tracking)",
     )
+    parser.add_argument(
+        "--plant",
+        default="rigid",
+        choices=["rigid", "flexible", "both"],
+        help="the simulated tether in every episode: the paper's rigid rod, the flexible bead tether "
+        "(docs/flexible.md) on which the agents designed on the rod are tested, or both: each suite also as "
+        "SUITE@flexible, every agent's episodes there paired with its own on the rod (default: rigid)",
+    )
 
 
 def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
@@ -107,6 +115,7 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
             args.workers,
             args.thrust_law,
             stride=args.stride,
+            plant=args.plant,
         )
     except ValueError as err:
         raise UserError(f"{err}") from None

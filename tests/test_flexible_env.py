@@ -1,0 +1,84 @@
+"""AtmoTether-v0 on the flexible plant (plant="flexible"): a Gymnasium env like the rigid one, its start at
+the flexible equilibrium, its keywords checked, and the single, vector and batched environments alike."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import tether_env  # noqa: F401  (registers the env)
+from tether_env.envs.vector import AtmoTetherVectorEnv
+
+QUIET = {"altitude_offset_km": 0.0, "attitude_perturbation_rad": 0.0, "pitch_rate_perturbation_rad_s": 0.0}
+
+
+def test_the_flexible_env_passes_gymnasiums_checker():
+    env = gym.make("AtmoTether-v0", plant="flexible", tether_segments=8).unwrapped
+    check_env(env, skip_render_check=True)
+
+
+def test_at_its_equilibrium_with_lambda_held_the_flexible_plant_stays_put():
+    env = gym.make("AtmoTether-v0", plant="flexible", bulge_amplitude=0.0, **QUIET)
+    task = env.unwrapped.task
+    _obs, info = env.reset(seed=0)
+    start = info["altitude_error_km"]
+    assert start == pytest.approx((task.flexible_equilibrium.rigid_state[0] - task.x_eq[0]) / 1e3)
+    for _ in range(400):
+        _, _, terminated, _, info = env.step(np.array([task.lam_eq], dtype=np.float32))
+        assert not terminated
+    assert abs(info["altitude_error_km"] - start) < 1e-3  # km, after 200 s
+    assert info["tension_N"] == pytest.approx(task.flexible_equilibrium.tensions[0], rel=1e-4)
+    assert not info["slack"] and info["tension_orbiter_N"] > info["tension_N"]
+
+
+def test_the_flexible_start_is_the_rigid_starts_offsets_about_the_flexible_equilibrium():
+    rigid = gym.make("AtmoTether-v0")
+    flexible = gym.make("AtmoTether-v0", plant="flexible")
+    _, a = rigid.reset(seed=7)
+    _, b = flexible.reset(seed=7)
+    feq = flexible.unwrapped.task.flexible_equilibrium
+    offset = (feq.rigid_state[0] - flexible.unwrapped.task.x_eq[0]) / 1e3
+    assert b["altitude_error_km"] == pytest.approx(a["altitude_error_km"] + offset, abs=1e-9)
+    assert b["bulge_amplitude"] == a["bulge_amplitude"]
+
+
+def test_the_vector_env_steps_as_the_single_one():
+    kwargs = {"plant": "flexible", "tether_segments": 6}
+    single = gym.make("AtmoTether-v0", **kwargs)
+    vector = AtmoTetherVectorEnv(num_envs=2, **kwargs)
+    obs_v, _ = vector.reset(seed=3)
+    obs_s, _ = single.reset(seed=4)
+    np.testing.assert_array_equal(obs_v[1], obs_s)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        action = rng.uniform(0.3, 0.7, size=(2, 1)).astype(np.float32)
+        obs_v, r_v, *_ = vector.step(action)
+        obs_s, r_s, *_ = single.step(action[1])
+        np.testing.assert_array_equal(obs_v[1], obs_s)
+        assert r_v[1] == r_s
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"tether_EA_N": 5e4}, r"\['tether_EA_N'\] describe the flexible tether: pass them with plant='flexible'"),
+        ({"plant": "elastic"}, r"plant = 'elastic' is not one of \['rigid', 'flexible'\]"),
+        ({"plant": "flexible", "tether_EA_N": 10.0}, r"EA = 10.0 is outside the allowed range"),
+        ({"plant": "flexible", "tether_segments": 0}, r"n_segments = 0 must be an integer"),
+        ({"plant": "flexible", "tether_substeps": 2.5}, r"tether_substeps = 2.5 must be an integer in \[1, 1000\]"),
+        (
+            {"plant": "flexible", "thrust_law": "station_keeping"},
+            r"'station_keeping' is not built for plant='flexible'",
+        ),
+        ({"plant": "flexible", "plant_overrides": {"l_t": 280e3}}, r"plant_overrides\['l_t'\] with plant='flexible'"),
+        ({"plant": "flexible", "tether_damping_s": 2.0}, r"tether_substeps = 25 is too few .* at least 72 substeps"),
+    ],
+)
+def test_bad_flexible_keywords_name_themselves(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        gym.make("AtmoTether-v0", **kwargs)
+
+
+def test_the_rigid_plant_reports_no_flexible_keys():
+    _, info = gym.make("AtmoTether-v0").reset(seed=0)
+    assert "slack" not in info and "tension_orbiter_N" not in info
