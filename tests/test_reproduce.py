@@ -118,3 +118,16 @@ def test_rejects_too_short_runs(tmp_path):
 def test_rejects_a_bad_number_of_orbit_phases(tmp_path):
     with pytest.raises(UserError, match=r"--orbit-phases = 0 is outside the allowed range \[1, 64\]"):
         reproduce_paper.main(["--out", str(tmp_path), "--orbit-phases", "0"])
+
+
+def test_report_flexible_section(output):
+    flexible = json.loads((output / "report.json").read_text())["flexible"]
+    rod, kevlar = flexible["rod"], flexible["tethers"]["Kevlar 49, EA = 24 kN"]
+    assert rod["plate_mode"][1] == pytest.approx(2.22, abs=0.01)
+    assert kevlar["plate_mode"][1] == pytest.approx(5.4, abs=0.1) and kevlar["plate_mode"][0] < 0  # not the rod's
+    assert kevlar["departure_angle_rad"] < 0.3 < rod["theta_t_rad"]
+    assert 3.0 < kevlar["bow_km"] < 4.5
+    assert kevlar["string_modes_rad_s"][0] == pytest.approx(0.0124, abs=3e-4)
+    assert set(flexible["lengths"]) == {"250", "275", "300", "325"}
+    md = (output / "report.md").read_text()
+    assert "## The flexible tether" in md and "flexible_shapes.png" in md

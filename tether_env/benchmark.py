@@ -4,7 +4,9 @@
 ``single_env_ratio_to_cartpole``, ``vector_env_steps_per_s`` (``{N: value}`` for N = 1, 16, 256, 1024),
 ``rk4_substeps_per_s`` (the batched core at N = 1024), ``ppo_fps`` and ``ppo_fps_cartpole`` (the same PPO
 settings on both), ``ppo_ratio_to_cartpole``, ``ppo_fps_by_torch_threads``, ``ppo_torch_threads``,
-``ppo_settings``, ``control_period_s`` and ``substeps``, the machine, ``quick``, the code and package versions;
+``ppo_settings``, ``control_period_s`` and ``substeps``, ``flexible_env_steps_per_s`` and
+``flexible_orbits_per_s`` (the flexible plant through ``gym.make``, ``{N: value}`` for N = 10, 20, 50 segments),
+``flexible_substeps``, ``orbit_steps``, the machine, ``quick``, the code and package versions;
 :func:`benchmark_table` the table of them. Each rate is the best of a few repeats, so that a busy moment of the
 machine does not set it. Stable-Baselines3 and torch are imported only to measure PPO.
 """
@@ -30,6 +32,7 @@ from tether_env.provenance import git_commit, package_versions
 log = logging.getLogger(__name__)
 
 VECTOR_SIZES = (1, 16, 256, 1024)
+FLEXIBLE_SEGMENTS = (10, 20, 50)
 PPO_SETTINGS = MappingProxyType({"n_steps": 256, "batch_size": 256, "n_epochs": 4, "learning_rate": 3e-4})
 PPO_ENVS = 8
 QUICK_SCALE = 0.05  # the fraction of the steps that --quick measures, once each
@@ -41,9 +44,10 @@ def best_rate(run: Callable[[], tuple[int, float]], repeats: int) -> float:
     return max(work / seconds for work, seconds in (run() for _ in range(repeats)))
 
 
-def single_env_rate(env_id: str, steps: int, action: object) -> tuple[int, float]:
-    """``steps`` steps of one ``gym.make(env_id)`` environment with a fixed ``action``: (steps, seconds)."""
-    env = gym.make(env_id)
+def single_env_rate(env_id: str, steps: int, action: object, **kwargs: Any) -> tuple[int, float]:
+    """``steps`` steps of one ``gym.make(env_id, **kwargs)`` environment with a fixed ``action``: (steps,
+    seconds)."""
+    env = gym.make(env_id, **kwargs)
     env.reset(seed=0)
     env.step(action)  # compile and warm up outside the clock
     start = time.perf_counter()
@@ -145,6 +149,13 @@ def run_benchmark(quick: bool = False) -> dict[str, Any]:
     best_threads = max(by_threads, key=by_threads.__getitem__)
     ppo_cartpole = best_rate(lambda: ppo_rate(make_cartpole_vec_env, ppo_steps, best_threads), 1)
     task = gym.make(ENV_ID).unwrapped.task
+    log.info("measuring the flexible plant ...")
+    hold = np.array([task.lam_eq], np.float32)
+    flexible = {
+        k: best_rate(lambda k=k: single_env_rate(ENV_ID, n(20_000), hold, plant="flexible", tether_segments=k), repeats)
+        for k in FLEXIBLE_SEGMENTS
+    }
+    orbit_steps = task.orbit_period_s / task.control_period_s
     return {
         "cartpole_steps_per_s": cartpole,
         "single_env_steps_per_s": single,
@@ -159,6 +170,10 @@ def run_benchmark(quick: bool = False) -> dict[str, Any]:
         "ppo_settings": {**PPO_SETTINGS, "n_envs": PPO_ENVS, "timesteps": ppo_steps},
         "control_period_s": task.control_period_s,
         "substeps": task.substeps,
+        "flexible_env_steps_per_s": {str(k): v for k, v in flexible.items()},
+        "flexible_orbits_per_s": {str(k): v / orbit_steps for k, v in flexible.items()},
+        "flexible_substeps": gym.make(ENV_ID, plant="flexible").unwrapped.task.tether_substeps,
+        "orbit_steps": orbit_steps,
         "machine": {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine()},
         "quick": bool(quick),
         "git_commit": git_commit(),
@@ -182,6 +197,18 @@ def benchmark_table(results: dict[str, Any]) -> str:
         (f"PPO fps on CartPole-v1, torch threads = {threads}", f"{results['ppo_fps_cartpole']:,.0f}"),
         ("  ratio AtmoTether / CartPole", f"{results['ppo_ratio_to_cartpole']:.2f}"),
         ("control period (s) / RK4 substeps per step", f"{results['control_period_s']} / {results['substeps']}"),
+        (
+            "  orbits/s of the rigid plant (gym.make)",
+            f"{results['single_env_steps_per_s'] / results['orbit_steps']:.2f}",
+        ),
+        *[
+            (f"flexible plant steps/s, {k} segments (gym.make)", f"{v:,.0f}")
+            for k, v in results["flexible_env_steps_per_s"].items()
+        ],
+        *[
+            (f"  orbits/s, {k} segments ({results['flexible_substeps']} substeps per step)", f"{v:.2f}")
+            for k, v in results["flexible_orbits_per_s"].items()
+        ],
     ]
     if "nmpc" in results:  # agents.controllers.nmpc.time_episode, added by the command's --nmpc
         t = results["nmpc"]

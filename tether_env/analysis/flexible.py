@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 from numpy.typing import NDArray
 from scipy.optimize import root
 
@@ -238,7 +239,9 @@ def _perp(v: NDArray) -> NDArray:
 def flexible_jacobian(eq: FlexibleEquilibrium) -> NDArray[np.float64]:
     """The bead model linearised about ``eq`` in the frame turning at ``eq.omega``: ``A`` of
     ``dz/dt = A z``, ``(4 N + 6, 4 N + 6)``, over the bead state without lambda (held), with the velocities
-    and the probe's rate relative to the frame (m, m/s, rad, rad/s); central differences."""
+    and the probe's rate relative to the frame (m, m/s, rad, rad/s); central differences. The position step
+    is a thousandth of the smallest static stretch, so a tether stiffer than about 1e8 N (a stretch of
+    millimetres) is differenced near the rounding of the beads' positions and its modes lose accuracy."""
     p = pack_params(eq.model)
     lengths, masses = _mesh(eq.model, eq.tether)
     n = eq.tether.n_segments
@@ -273,7 +276,10 @@ def flexible_jacobian(eq: FlexibleEquilibrium) -> NDArray[np.float64]:
     still[bead.PSI_DOT] = 0.0
     z0 = still[keep]
     steps = np.full(size, 1e-5)  # m/s
-    steps[position] = 1e-2  # m
+    # A position step well inside every segment's static stretch, so that none goes slack in the difference
+    # (the tension-only kink), and above the rounding of positions of 3.4e6 m (about 1e-9 m).
+    stretch = float(np.min(eq.tensions * lengths / eq.tether.EA))
+    steps[position] = min(1e-2, 1e-3 * stretch)  # m
     steps[bead.PSI] = 1e-7  # rad
     steps[bead.PSI_DOT] = 1e-8  # rad/s
     steps = steps[keep]
@@ -315,3 +321,16 @@ def displaced(
     _rotating(y, eq.omega)
     y[bead.PSI_DOT] += d_rate
     return y
+
+
+def flexible_plate_mode(eq: FlexibleEquilibrium) -> complex:
+    """The plate's mode of :func:`flexible_jacobian`: the eigenvalue (upper half-plane) in which the probe's
+    attitude and rate take the largest part, by participation factors ``|v_ki w_ik|`` (right and left
+    eigenvectors; invariant to the states' scaling), as :mod:`tether_env.analysis.modes` labels the rod's."""
+    values, left, right = scipy.linalg.eig(flexible_jacobian(eq), left=True, right=True)
+    keep = [i for i in range(bead.state_size(eq.tether.n_segments)) if i != bead.LAM]
+    rows = [keep.index(bead.PSI), keep.index(bead.PSI_DOT)]
+    participation = np.abs(right * left.conj())
+    participation /= participation.sum(axis=0)
+    share = participation[rows].sum(axis=0) * (values.imag >= 0)
+    return complex(values[np.argmax(share)])

@@ -10,6 +10,7 @@ import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import MappingProxyType
+from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -427,3 +428,37 @@ def fig_orbit_mechanism(
     )
     fig.tight_layout()
     fig.savefig(path, dpi=120)
+
+
+def fig_flexible_shapes(rigid: Equilibrium, flexible: Mapping[str, Any], path: Path) -> None:
+    """The rod's and the flexible tethers' equilibrium shapes from the attachment point, whole and near the
+    probe (km, the probe's vertical up, along-track across); ``flexible`` maps names to
+    :class:`tether_env.analysis.flexible.FlexibleEquilibrium`."""
+    from tether_env.physics import bead
+    from tether_env.physics.model import pack_params
+
+    fig = Figure(figsize=(10, 5))
+    whole, near = fig.subplots(1, 2)
+    l_t = rigid.model.system.l_t
+    rod = np.array([[0.0, 0.0], [l_t * np.sin(rigid.x[THETA_T]), l_t * np.cos(rigid.x[THETA_T])]]) / 1e3
+    for ax in (whole, near):
+        ax.plot(rod[:, 0], rod[:, 1], "k-", lw=2, label=f"rigid rod (theta_t = {rigid.x[THETA_T]:.2f} rad)")
+    for name, eq in flexible.items():
+        n = eq.tether.n_segments
+        ax0, ay0, _, _ = bead.attachment(eq.y, pack_params(eq.model))
+        beads = eq.y[bead.BEADS : bead.BEADS + 2 * n].reshape(n, 2) - (ax0, ay0)
+        shape = np.vstack([[0.0, 0.0], beads])[:, ::-1] / 1e3  # (along-track, up), km
+        for ax in (whole, near):
+            ax.plot(shape[:, 0], shape[:, 1], ".-", ms=4, label=f"{name} (bow {eq.bow_m / 1e3:.1f} km)")
+    near.set_xlim(-1.0, 15.0)
+    near.set_ylim(-1.0, 30.0)
+    whole.set_title("equilibrium shapes, 300 km, lambda = 0.5")
+    near.set_title("near the probe")
+    for ax in (whole, near):
+        ax.set_xlabel("along-track from the attachment point (km)")
+        ax.set_ylabel("up from the attachment point (km)")
+        ax.grid(alpha=0.3)
+    whole.set_aspect("equal")
+    near.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)

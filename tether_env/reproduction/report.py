@@ -57,6 +57,12 @@ from tqdm import tqdm
 
 from tether_env.analysis.calibration import PAPER_PLATE_EIGENVALUE, calibrate_probe
 from tether_env.analysis.equilibrium import Branch, Equilibrium, equilibrium_at, equilibrium_grid
+from tether_env.analysis.flexible import (
+    FlexibleEquilibrium,
+    flexible_equilibrium,
+    flexible_modes,
+    flexible_plate_mode,
+)
 from tether_env.analysis.linearize import linearize
 from tether_env.analysis.lqr import (
     PAPER_Q,
@@ -71,13 +77,14 @@ from tether_env.analysis.lqr import (
 from tether_env.analysis.modes import MODES, ModalAnalysis, controllability, modal_analysis
 from tether_env.analysis.timing import RECOVERY_S, orbital_period_s
 from tether_env.physics.model import simulate_ivp
-from tether_env.physics.params import TetherModel
+from tether_env.physics.params import FlexibleTetherParams, TetherModel
 from tether_env.physics.state import THETA_P, THETA_T, R
 from tether_env.physics.thrust import OPEN_LOOP_THRUST_LAWS, ThrustLaw
 from tether_env.provenance import git_commit, package_versions
 from tether_env.reproduction.figures import (
     fig_closed_loop,
     fig_equilibria,
+    fig_flexible_shapes,
     fig_loci,
     fig_open_loop,
     fig_orbit_mechanism,
@@ -353,6 +360,79 @@ def comparison_rows(
     return rows
 
 
+#: The flexible tethers the report compares with the rod: Kevlar 49 (the default), PBO, and a string too stiff
+#: to stretch (docs/flexible.md).
+FLEXIBLE_TETHERS = MappingProxyType(
+    {
+        "Kevlar 49, EA = 24 kN": FlexibleTetherParams(EA=24e3, n_segments=30, damping_time_s=0.0),
+        "PBO, EA = 53 kN": FlexibleTetherParams(EA=53e3, n_segments=30, damping_time_s=0.0),
+        "inextensible, EA = 1e8 N": FlexibleTetherParams(EA=1e8, n_segments=30, damping_time_s=0.0),
+    }
+)
+FLEXIBLE_LENGTHS_KM = (250, 275, 300, 325)
+
+
+def _flexible_row(eq: FlexibleEquilibrium) -> dict[str, Any]:
+    modes = flexible_modes(eq)
+    plate = flexible_plate_mode(eq)
+    strings = sorted({round(abs(m.imag), 6) for m in modes if 8e-3 < abs(m.imag) < 1.0})  # above the orbit's
+    return {
+        "altitude_km": eq.altitude_m / 1e3,
+        "thrust_N": [float(v) for v in eq.thrust],
+        "tension_probe_N": float(eq.tensions[0]),
+        "tension_max_N": float(eq.tensions.max()),
+        "tension_margin": eq.tension_margin,
+        "bow_km": eq.bow_m / 1e3,
+        "departure_angle_rad": eq.departure_angle,
+        "chord_angle_rad": float(eq.rigid_state[THETA_T]),
+        "plate_mode": [float(plate.real), float(plate.imag)],
+        "string_modes_rad_s": strings[:4],
+        "unstable_modes": int(np.sum(modes.real > 1e-7)),
+        "largest_growth_rate": float(modes.real.max()),
+    }
+
+
+def flexible_section(model: TetherModel, out: Path) -> tuple[dict[str, Any], list[str]]:
+    """The rod against the flexible tethers of :data:`FLEXIBLE_TETHERS` at the paper's point (300 km, lambda =
+    0.5) and Kevlar's over :data:`FLEXIBLE_LENGTHS_KM`: equilibria, thrust, tension, bow and modes; the figure
+    of their shapes. ``(section, figures)``."""
+    rigid = equilibrium_at(model, NOMINAL_LAMBDA)
+    rigid_exact = equilibrium_at(model.replace(tether_drag="exact"), NOMINAL_LAMBDA)
+    equilibria = {
+        name: flexible_equilibrium(model, tether, NOMINAL_LAMBDA) for name, tether in FLEXIBLE_TETHERS.items()
+    }
+    kevlar = next(iter(FLEXIBLE_TETHERS.values()))
+    lengths = {}
+    for km in FLEXIBLE_LENGTHS_KM:
+        at = model.replace(l_t=km * 1e3)
+        flex = flexible_equilibrium(at, kevlar, NOMINAL_LAMBDA)
+        lengths[str(km)] = {
+            "rigid_altitude_km": flex.rigid.altitude_m / 1e3,
+            "flexible_altitude_km": flex.altitude_m / 1e3,
+            "rigid_thrust_N": [float(v) for v in flex.rigid.u[1:]],
+            "flexible_thrust_N": [float(v) for v in flex.thrust],
+            "bow_km": flex.bow_m / 1e3,
+        }
+    rod = {
+        "altitude_km": rigid.altitude_m / 1e3,
+        "thrust_N": [float(v) for v in rigid.u[1:]],
+        "exact_drag_altitude_km": rigid_exact.altitude_m / 1e3,
+        "exact_drag_thrust_N": [float(v) for v in rigid_exact.u[1:]],
+        "theta_t_rad": float(rigid.x[THETA_T]),
+        "plate_mode": list(_modes(modal_analysis(linearize(rigid).A))["plate"]),
+    }
+    figure = "flexible_shapes.png"
+    fig_flexible_shapes(rigid, equilibria, out / figure)
+    section = {
+        "rod": rod,
+        "tethers": {name: _flexible_row(eq) for name, eq in equilibria.items()},
+        "lengths": lengths,
+        "segments": kevlar.n_segments,
+        "bottom_segment_m": kevlar.bottom_segment_m,
+    }
+    return section, [figure]
+
+
 def check_options(orbits: float, orbit_phases: int, names: tuple[str, str] = ("orbits", "orbit_phases")) -> None:
     """A ValueError unless ``orbits`` >= 3 (the residual is taken over the last orbit) and ``orbit_phases`` is an
     integer in [1, 64]; the message calls them ``names`` (a command's flags)."""
@@ -442,7 +522,7 @@ def reproduce(
     out.mkdir(parents=True, exist_ok=True)
     command = command or f"tether_env.reproduction.report.reproduce({str(out)!r}, {orbits:g}, {orbit_phases})"
     start = time.time()
-    steps = tqdm(total=9, desc="reproduce", unit="step", disable=not progress)
+    steps = tqdm(total=10, desc="reproduce", unit="step", disable=not progress)
 
     def done(message: str) -> None:
         steps.update(1)
@@ -497,6 +577,9 @@ def reproduce(
     ma_exact = modal_analysis(linearize(eq_exact).A)
     done("exact tether drag comparison")
 
+    flexible, flexible_figures = flexible_section(model, out)
+    done("the flexible tether's equilibria and modes")
+
     figures = ["fig03_equilibria.png", "fig04_linear_vs_nonlinear.png"]
     fig_equilibria(grid, out / figures[0])
     fig_open_loop(t4, sol4.y.T, lin4, eq, out / figures[1])
@@ -504,7 +587,7 @@ def reproduce(
     figures += ["fig10_lqr_response.png", "fig11_lqr_bulge.png"]
     fig_closed_loop(run10, lin10, eq, "Fig. 10: LQR on lambda, +10 km initial altitude", out / figures[-2])
     fig_closed_loop(run11, None, eq, "Fig. 11: the same with a 25% diurnal bulge", out / figures[-1])
-    figures += orbit_figures
+    figures += orbit_figures + flexible_figures
     done("figures")
 
     end = loci[300][-1]  # the branch's lambda = +1 end, past the transition
@@ -565,6 +648,7 @@ def reproduce(
             "modes": _modes(ma_exact),
         },
         "orbit": orbit,
+        "flexible": flexible,
         "figures": figures,
     }
     extra = {

@@ -35,7 +35,8 @@ def report_markdown(report: Mapping[str, Any], rows: Sequence[tuple[str, float |
         rel = relative_difference(ours, paper)
         shown = paper if isinstance(paper, str) else f"{paper:.4g}"
         lines.append(f"| {name} | {shown} | {ours:.4g} | {'-' if rel is None else f'{100 * rel:+.1f}%'} |")
-    lines += [*_notes(report), *orbit_markdown(report["orbit"]), *_heading("## Figures")]
+    lines += [*_notes(report), *orbit_markdown(report["orbit"]), *flexible_markdown(report["flexible"])]
+    lines += _heading("## Figures")
     lines += [f"- `{name}`" for name in report["figures"]]
     return "\n".join(lines) + "\n"
 
@@ -213,4 +214,57 @@ def orbit_markdown(orbit: Mapping[str, Any]) -> list[str]:
                 ]
             )
         lines.append(f"| {f:.2f} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def flexible_markdown(section: Mapping[str, Any]) -> list[str]:
+    """The flexible tether's section (:func:`tether_env.reproduction.report.flexible_section`): the rod and the
+    flexible tethers at the paper's point, and Kevlar's equilibrium over tether length."""
+    rod, tethers = section["rod"], section["tethers"]
+
+    def pair(v: Sequence[float]) -> str:
+        return f"({v[0]:.1f}, {v[1]:.1f})"
+
+    def mode(v: Sequence[float]) -> str:
+        return f"{v[0]:.2g} +/- {v[1]:.3g}j"
+
+    lines = [
+        *_heading("## The flexible tether (docs/flexible.md)"),
+        "The rod against a lumped-mass tether of tension-only segments (tether_env.physics.bead; "
+        f"{section['segments']} segments, the one at the probe {section['bottom_segment_m']:.0f} m), at the "
+        "paper's point. The rod's thrust with the exact normal drag is "
+        f"{pair(rod['exact_drag_thrust_N'])} N at {rod['exact_drag_altitude_km']:.2f} km.",
+        "",
+        "| tether | probe altitude (km) | thrust (T_x, T_y) (N) | tension at the probe / largest (N) | "
+        "strength / largest tension | bow (km) | leaves the probe at (rad) | chord (rad) | plate mode (1/s) | "
+        "first string modes (rad/s) | growing modes |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+        f"| rigid rod (paper's drag) | {rod['altitude_km']:.2f} | {pair(rod['thrust_N'])} | - | - | 0 | "
+        f"{rod['theta_t_rad']:.3f} | {rod['theta_t_rad']:.3f} | {mode(rod['plate_mode'])} | - | - |",
+    ]
+    for name, t in tethers.items():
+        lines.append(
+            f"| {name} | {t['altitude_km']:.2f} | {pair(t['thrust_N'])} | {t['tension_probe_N']:.0f} / "
+            f"{t['tension_max_N']:.0f} | {t['tension_margin']:.2f} | {t['bow_km']:.2f} | "
+            f"{t['departure_angle_rad']:.3f} | {t['chord_angle_rad']:.3f} | {mode(t['plate_mode'])} | "
+            f"{', '.join(f'{w:.4f}' for w in t['string_modes_rad_s'])} | {t['unstable_modes']} "
+            f"(fastest {t['largest_growth_rate']:.2g} 1/s) |"
+        )
+    lines += [
+        "",
+        "The strength is Kevlar 49's 707 N (3.6 GPa on the 0.5 mm tether). The rod's 2.22 rad/s plate mode is "
+        "an artefact of its rigidity: the rod holds the attachment point with its own and the orbiter's inertia, "
+        "across the tether as well as along it, while a string resists the point's motion across it only with "
+        "its tension, so the plate pitches almost freely, near 5.4 rad/s. A stiffer string does not bring the "
+        "rod's value back: 4.9 rad/s at EA = 1e8 N and 4.7 rad/s at 1e9 N (30 segments), where the issue's "
+        "scratch model expected 2.22 rad/s again at 1e9-1e10 N.",
+        "",
+        "| tether length (km) | rod: altitude (km), thrust (N) | Kevlar: altitude (km), thrust (N) | bow (km) |",
+        "|---|---|---|---|",
+    ]
+    for km, row in section["lengths"].items():
+        lines.append(
+            f"| {km} | {row['rigid_altitude_km']:.2f}, {pair(row['rigid_thrust_N'])} | "
+            f"{row['flexible_altitude_km']:.2f}, {pair(row['flexible_thrust_N'])} | {row['bow_km']:.2f} |"
+        )
     return lines
