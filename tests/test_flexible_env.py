@@ -82,3 +82,38 @@ def test_bad_flexible_keywords_name_themselves(kwargs, message):
 def test_the_rigid_plant_reports_no_flexible_keys():
     _, info = gym.make("AtmoTether-v0").reset(seed=0)
     assert "slack" not in info and "tension_orbiter_N" not in info
+
+
+def test_the_sb3_vecenv_runs_the_flexible_plant():
+    from tether_env.envs.sb3 import AtmoTetherSB3VecEnv
+
+    venv = AtmoTetherSB3VecEnv(3, plant="flexible", tether_segments=6)
+    obs = venv.reset()
+    assert obs.shape == (3, 10)
+    for _ in range(10):
+        obs, rewards, dones, _ = venv.step(np.full((3, 1), 0.5, dtype=np.float32))
+    assert np.all(np.isfinite(obs)) and rewards.shape == (3,) and not dones.any()
+    assert venv.batch.Y.shape == (3, 7 + 4 * 6)
+
+
+def test_evaluate_on_both_plants_pairs_each_agent_with_itself_on_the_rod(tmp_path):
+    import csv
+    import json
+
+    from scripts import evaluate
+
+    results = evaluate.main(
+        ["--suite", "nominal", "--episodes", "2", "--plant", "both", "--workers", "1", "--out", str(tmp_path)]
+    )
+    assert set(results) == {"nominal", "nominal@flexible"}
+    rows = list(csv.DictReader((tmp_path / "episodes.csv").open()))
+    for agent in ("lqr", "trim"):
+        returns = {
+            suite: [float(r["return"]) for r in rows if r["suite"] == suite and r["agent"] == agent]
+            for suite in results
+        }
+        gap = results["nominal@flexible"][agent]["paired_return_difference_vs_rigid"]["mean"]
+        assert gap == pytest.approx(np.mean(np.subtract(returns["nominal@flexible"], returns["nominal"])))
+        assert "paired_return_difference_vs_rigid" not in results["nominal"][agent]
+    assert json.loads((tmp_path / "run.json").read_text())["plant"] == "both"
+    assert "| return - the rigid plant's, paired" in (tmp_path / "results.md").read_text()
