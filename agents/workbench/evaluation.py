@@ -19,6 +19,9 @@ Metrics, per episode and then aggregated per agent and suite:
 | residual_altitude_       | half the peak-to-peak altitude error after the recovery window         |
 | oscillation_km           | (``RECOVERY_S``), as the paper reports Fig. 11; NaN if terminated (mean |
 |                          | and max over the episodes that survived)                               |
+| max_tension_N            | largest tension at the probe, N (the largest over the episodes)        |
+| over_strength_fraction   | share of episodes whose tension passed the tether's 707 N strength     |
+|                          | (``TETHER_STRENGTH_N``, Kevlar 49)                                     |
 
 The suites and their episodes are :mod:`agents.workbench.suites`'.
 
@@ -86,6 +89,9 @@ class EpisodeResult:
         The bulge apex set by the episode's options; NaN if the environment drew it.
     agent
         The agent's label ("" until the runner labels it).
+    max_tension_N
+        The largest tether tension at the probe, N (Kevlar 49 breaks at 707 N on this tether:
+        :data:`TETHER_STRENGTH_N`).
     solve_time_median_ms, solve_time_p99_ms, solve_time_max_ms, planner_failures
         For a planner (:class:`~agents.controllers.base.PlannerStatistics`, the NMPC): the median, 99th
         percentile and largest solve time per control step, ms, and its failed solves; NaN and 0 otherwise.
@@ -111,6 +117,7 @@ class EpisodeResult:
     scenario: str
     bulge_apex_longitude_rad: float
     agent: str = ""
+    max_tension_N: float = math.nan
     solve_time_median_ms: float = math.nan
     solve_time_p99_ms: float = math.nan
     solve_time_max_ms: float = math.nan
@@ -144,8 +151,11 @@ EPISODE_COLUMNS = (
     "residual_altitude_oscillation_km",
     "scenario",
     "bulge_apex_longitude_rad",
+    "max_tension_N",
     *PLANNER_STATISTICS,
 )
+#: The tether's breaking tension, N: Kevlar 49's 3.6 GPa on Table 2's 0.5 mm diameter (docs/flexible.md).
+TETHER_STRENGTH_N = 3.6e9 * math.pi * 0.25e-3**2
 
 
 def run_episode(env: gym.Env, agent: Predictor, spec: EpisodeSpec) -> EpisodeResult:
@@ -257,6 +267,7 @@ def episode_result(
         residual_altitude_oscillation_km=residual,
         scenario=spec.scenario,
         bulge_apex_longitude_rad=float(spec.options.get("bulge_apex_longitude_rad", math.nan)),
+        max_tension_N=float(np.max(series["tension_N"])) if finite else math.inf,
         series=recorded,
         **({k: planner[k] for k in PLANNER_STATISTICS} if planner is not None else {}),
     )
@@ -438,6 +449,8 @@ def aggregate(episodes: Sequence[EpisodeResult]) -> dict[str, Any]:
         "saturation_fraction": float(np.mean([e.saturation_fraction for e in episodes])),
         "residual_altitude_oscillation_km": residual_mean,
         "max_residual_altitude_oscillation_km": residual_max,
+        "max_tension_N": float(np.max([e.max_tension_N for e in episodes])),
+        "over_strength_fraction": float(np.mean([e.max_tension_N > TETHER_STRENGTH_N for e in episodes])),
         "terminations": {
             reason: sum(e.termination == reason for e in episodes)
             for reason in sorted({e.termination for e in episodes if e.termination})

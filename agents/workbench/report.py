@@ -42,6 +42,8 @@ METRICS = (
     "saturation_fraction",
     "residual_altitude_oscillation_km",
     "max_residual_altitude_oscillation_km",
+    "max_tension_N",
+    "over_strength_fraction",
 )
 PAPER_SCENARIOS = ("paper-fig10", "paper-fig11")
 FRAME_SCENARIO = "paper-fig11"

@@ -36,7 +36,7 @@ from tether_env.physics.model import pack_params
 from tether_env.physics.params import FlexibleTetherParams, TetherModel, check_range
 from tether_env.physics.state import N_STATE, PHI_DOT, THETA_P, THETA_T, R
 
-#: Kevlar 49's breaking tension on Table 2's 0.5 mm tether, N: 3.6 GPa on 0.196 mm^2.
+#: Kevlar 49's breaking tension on Table 2's 0.5 mm tether, N: 3.6 GPa on 0.196 mm^2 (707 N).
 KEVLAR_BREAKING_TENSION_N = 3.6e9 * np.pi * 0.25e-3**2
 
 
