@@ -142,6 +142,14 @@ not converted):
 |                                 |         | slacken the tether at once, so they are always trimmed        |
 | held_thrust_probability         | 0       | fraction of episodes with the thrust held (the others follow  |
 |                                 |         | the bulge), [0, 1]; needs thrust_law "bulge_tracking"         |
+| plant                           | "rigid" | "rigid" (the paper's rod) or "flexible": the bead tether of   |
+|                                 |         | ``tether_env.physics.bead``, the same spaces, reward and      |
+|                                 |         | termination, the chord from the attachment point to the       |
+|                                 |         | orbiter shown as theta_t (docs/flexible.md)                   |
+| tether_EA_N                     | 24e3    | the flexible tether's axial stiffness, N, [1e3, 1e11]         |
+| tether_segments                 | 20      | its segments, [1, 200], graded from 1 km at the probe         |
+| tether_damping_s                | 0.1     | its strain-rate damping time, s, [0, 10] (taut segments)      |
+| tether_substeps                 | 25      | its RK4 substeps per step, [1, 1000], RK4-stable on the mesh  |
 
 **Domain randomisation.** The ``*_range`` and ``*_probability`` keywords draw the plant of each episode
 at reset, from ``self.np_random`` after the draws of the starting state (so that an unrandomised task's
@@ -188,6 +196,8 @@ uses them to pair episodes across agents.
 | bulge_amplitude       | -    | the episode's bulge eps                                            |
 | termination           | -    | why the episode terminated (see Episode end) on its last step;     |
 |                       |      | "" on every other step and after a reset                           |
+| tension_orbiter_N     | N    | the flexible plant only: the tension at the orbiter's end          |
+| slack                 | -    | the flexible plant only: whether a segment is slack                |
 
 The Gymnasium vector environment reports the same quantities as arrays (one builder for both,
 :meth:`AtmoTetherTask.info`), every key on every step, with all-true ``_key`` masks; the SB3 VecEnv reports
