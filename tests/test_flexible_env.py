@@ -29,6 +29,7 @@ def test_at_its_equilibrium_with_lambda_held_the_flexible_plant_stays_put():
     assert abs(info["altitude_error_km"] - start) < 1e-3  # km, after 200 s
     assert info["tension_N"] == pytest.approx(task.flexible_equilibrium.tensions[0], rel=1e-4)
     assert not info["slack"] and info["tension_orbiter_N"] > info["tension_N"]
+    assert info["bow_km"] == pytest.approx(task.flexible_equilibrium.bow_m / 1e3, rel=1e-3)  # about 3.9 km
 
 
 def test_the_flexible_start_is_the_rigid_starts_offsets_about_the_flexible_equilibrium():
@@ -81,7 +82,7 @@ def test_bad_flexible_keywords_name_themselves(kwargs, message):
 
 def test_the_rigid_plant_reports_no_flexible_keys():
     _, info = gym.make("AtmoTether-v0").reset(seed=0)
-    assert "slack" not in info and "tension_orbiter_N" not in info
+    assert not {"slack", "tension_orbiter_N", "bow_km"} & set(info)
 
 
 def test_the_sb3_vecenv_runs_the_flexible_plant():

@@ -87,11 +87,7 @@ class FlexibleEquilibrium:
     @property
     def bow_m(self) -> float:
         """The largest distance of a bead from the chord between the attachment point and the orbiter, m."""
-        n = self.tether.n_segments
-        ax, ay, _, _ = bead.attachment(self.y, pack_params(self.model))
-        beads = self.y[bead.BEADS : bead.BEADS + 2 * n].reshape(n, 2) - (ax, ay)
-        chord = beads[-1] / np.linalg.norm(beads[-1])
-        return float(np.max(np.abs(beads[:, 0] * chord[1] - beads[:, 1] * chord[0])))
+        return float(bead.bow(self.y, pack_params(self.model)))
 
     @property
     def departure_angle(self) -> float:

@@ -198,6 +198,8 @@ uses them to pair episodes across agents.
 |                       |      | "" on every other step and after a reset                           |
 | tension_orbiter_N     | N    | the flexible plant only: the tension at the orbiter's end          |
 | slack                 | -    | the flexible plant only: whether a segment is slack                |
+| bow_km                | km   | the flexible plant only: the largest distance of a bead from the   |
+|                       |      | chord                                                              |
 
 The Gymnasium vector environment reports the same quantities as arrays (one builder for both,
 :meth:`AtmoTetherTask.info`), every key on every step, with all-true ``_key`` masks; the SB3 VecEnv reports
@@ -795,12 +797,15 @@ class AtmoTetherTask:
         bulge_amplitude: float | NDArray,
         code: int | NDArray,
         segments: NDArray | None = None,
+        y: NDArray | None = None,
+        p: NDArray | None = None,
     ) -> dict[str, Any]:
         """The quantities of ``info`` (the module docstring's table) for one environment (``x`` (8,), the
         rest scalars) or a batch (``x`` (N, 8), the rest (N,)); ``q`` is the dynamic pressure, ``code`` the
         termination code of :mod:`tether_env.physics.termination` (``RUNNING`` after a reset); on the
-        flexible plant ``segments`` are the segments' tensions ((n_segments,) or (N, n_segments)). The same
-        keys every step; the values are new objects: later steps do not change them."""
+        flexible plant ``segments`` are the segments' tensions ((n_segments,) or (N, n_segments)), ``y`` the
+        bead states and ``p`` their packed parameters. The same keys every step; the values are new objects:
+        later steps do not change them."""
         xt = x.T
         info = {
             "time_s": steps * self.control_period_s,
@@ -814,11 +819,17 @@ class AtmoTetherTask:
             "bulge_amplitude": bulge_amplitude,
             "termination": _REASON_NAMES[code] if x.ndim > 1 else kernels.REASONS[code],
         }
-        if self.flexible:  # the flexible plant's segment tensions (N,) or (B, N)
+        if self.flexible:  # the flexible plant's segment tensions (N,) or (B, N), its bead states y
             top = segments[..., -1]
             info["tension_orbiter_N"] = float(top) if x.ndim == 1 else top
             slack = np.any(segments <= 0.0, axis=-1)
             info["slack"] = bool(slack) if x.ndim == 1 else slack
+            if x.ndim == 1:
+                info["bow_km"] = float(bead.bow(y, p)) / 1e3
+            else:
+                bows = np.empty(len(y))
+                bead.bows(y, p, bows)
+                info["bow_km"] = bows / 1e3
         if x.ndim > 1:  # a batch: its columns are views of arrays that the next step changes
             return {key: np.array(value) for key, value in info.items()}
         return info
@@ -948,6 +959,8 @@ class AtmoTetherEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             self._bulge_amplitude,
             self._code,
             self._segments,
+            self._y,
+            self._p,
         )
 
     def _render_view(self) -> dict[str, Any]:

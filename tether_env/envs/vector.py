@@ -154,9 +154,9 @@ class TetherBatch:
 
     def info_arrays(self) -> dict[str, NDArray]:
         """The single environment's ``info`` quantities, one array of N each (the task's one builder)."""
-        segments = self.segments if self.task.flexible else None
+        flexible = (self.segments, self.Y, self.P) if self.task.flexible else (None, None, None)
         return self.task.info(
-            self.X, self.U[:, LAMBDA], self.tension, self.steps, self.q, self.bulge_amplitude, self.codes, segments
+            self.X, self.U[:, LAMBDA], self.tension, self.steps, self.q, self.bulge_amplitude, self.codes, *flexible
         )
 
     def validated_actions(self, actions: Any) -> NDArray[np.float64]:

@@ -367,3 +367,25 @@ def bead_masses(lengths: np.ndarray, eta: float, m_o: float) -> np.ndarray:
     masses[0] += 0.5 * eta * lengths[0]
     masses[-1] += m_o
     return masses
+
+
+@njit(cache=True)
+def bow(y, p):
+    """The largest distance of a bead from the chord between the attachment point and the orbiter, m."""
+    n = bead_count(y)
+    ax, ay, _, _ = attachment(y, p)
+    cx = y[BEADS + 2 * (n - 1)] - ax
+    cy = y[BEADS + 2 * (n - 1) + 1] - ay
+    chord = np.sqrt(cx * cx + cy * cy)
+    largest = 0.0
+    for i in range(n - 1):
+        d = abs((y[BEADS + 2 * i] - ax) * cy - (y[BEADS + 2 * i + 1] - ay) * cx) / chord
+        largest = max(largest, d)
+    return largest
+
+
+@njit(cache=True)
+def bows(Y, P, out):
+    """:func:`bow` of every row of a batch ``Y`` (B, 7 + 4 N) with parameters ``P`` into ``out`` (B,)."""
+    for b in range(Y.shape[0]):
+        out[b] = bow(Y[b], P[b])
