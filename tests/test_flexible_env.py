@@ -103,18 +103,22 @@ def test_evaluate_on_both_plants_pairs_each_agent_with_itself_on_the_rod(tmp_pat
 
     from scripts import evaluate
 
+    # The orbit suite reports its named scenario (paper-fig11) apart, on both plants.
     results = evaluate.main(
-        ["--suite", "nominal", "--episodes", "2", "--plant", "both", "--workers", "1", "--out", str(tmp_path)]
+        ["--suite", "orbit", "--episodes", "2", "--plant", "both", "--workers", "1", "--out", str(tmp_path)]
     )
-    assert set(results) == {"nominal", "nominal@flexible"}
+    assert set(results) == {"orbit", "orbit@flexible"}
+    assert "paper-fig11" in results["orbit@flexible"]["lqr"]
     rows = list(csv.DictReader((tmp_path / "episodes.csv").open()))
     for agent in ("lqr", "trim"):
         returns = {
-            suite: [float(r["return"]) for r in rows if r["suite"] == suite and r["agent"] == agent]
+            suite: [
+                float(r["return"]) for r in rows if r["suite"] == suite and r["agent"] == agent and not r["scenario"]
+            ]
             for suite in results
         }
-        gap = results["nominal@flexible"][agent]["paired_return_difference_vs_rigid"]["mean"]
-        assert gap == pytest.approx(np.mean(np.subtract(returns["nominal@flexible"], returns["nominal"])))
-        assert "paired_return_difference_vs_rigid" not in results["nominal"][agent]
+        gap = results["orbit@flexible"][agent]["paired_return_difference_vs_rigid"]["mean"]
+        assert gap == pytest.approx(np.mean(np.subtract(returns["orbit@flexible"], returns["orbit"])))
+        assert "paired_return_difference_vs_rigid" not in results["orbit"][agent]
     assert json.loads((tmp_path / "run.json").read_text())["plant"] == "both"
     assert "| return - the rigid plant's, paired" in (tmp_path / "results.md").read_text()

@@ -42,7 +42,7 @@ from scipy import stats
 
 import tether_env  # noqa: F401  (registers AtmoTether-v0)
 from agents.controllers.base import PLANNER_STATISTICS, Agent, PlannerStatistics
-from agents.workbench.suites import SUITE_SPECS, EpisodeSpec
+from agents.workbench.suites import SUITE_SPECS, EpisodeSpec, base_suite
 from tether_env import ENV_ID
 from tether_env.envs import kernels
 from tether_env.envs.atmotether import RECOVERY_S, AtmoTetherConfig, AtmoTetherTask
@@ -402,7 +402,7 @@ def _split_scenarios(episodes: Sequence[EpisodeResult]) -> tuple[list[EpisodeRes
     suite's paper-fig11)."""
 
     def is_named(e: EpisodeResult) -> bool:
-        suite = SUITE_SPECS.get(e.suite)
+        suite = SUITE_SPECS.get(base_suite(e.suite))
         return suite is not None and suite.scenarios_apart and bool(e.scenario)
 
     return [e for e in episodes if not is_named(e)], [e for e in episodes if is_named(e)]

@@ -29,6 +29,7 @@ from matplotlib.figure import Figure
 from agents.controllers.registry import make_agent
 from agents.workbench.evaluation import EPISODE_COLUMNS, EpisodeResult
 from agents.workbench.runner import Evaluation
+from agents.workbench.suites import base_suite
 from tether_env import ENV_ID
 from tether_env.provenance import git_commit, package_versions
 
@@ -177,7 +178,7 @@ def summary_markdown(results: dict[str, dict[str, dict[str, Any]]], episodes: Se
     ]
     for suite, per_agent in results.items():
         n = next(iter(per_agent.values()))["n_episodes"]
-        if suite.removesuffix("@flexible") == "paper":
+        if base_suite(suite) == "paper":
             cells = []
             for agent in agents:
                 mine = [e for e in episodes if e.suite == suite and e.agent == agent]

@@ -39,14 +39,13 @@ from agents.workbench.evaluation import (
     paired_difference,
     run_episodes,
 )
-from agents.workbench.suites import EpisodeSpec, suite_episodes
+from agents.workbench.suites import FLEXIBLE_SUFFIX, EpisodeSpec, base_suite, suite_episodes
 from tether_env import ENV_ID
 
 Task = tuple[str, list[EpisodeSpec]]  # an agent's name and episodes sharing their environment keywords
 #: The plants an evaluation can run: the rod, the bead tether, or both on the same episodes.
 PLANTS = ("rigid", "flexible", "both")
-#: What names a suite's episodes on the flexible plant when both plants run (``nominal@flexible``).
-FLEXIBLE_SUFFIX = "@flexible"
+
 Item = TypeVar("Item")
 Result = TypeVar("Result")
 
@@ -290,7 +289,7 @@ def summarize(
             results[suite][label] = aggregate(mine)
             if label != REFERENCE and REFERENCE in labels:
                 results[suite][label]["paired_return_difference_vs_lqr"] = paired_difference(mine, reference)
-            rigid = suite.removesuffix(FLEXIBLE_SUFFIX)
+            rigid = base_suite(suite)
             if rigid != suite and rigid in suites:  # the same agent on the same episodes of the rod
                 on_rod = [e for e in episodes if e.suite == rigid and e.agent == label]
                 results[suite][label]["paired_return_difference_vs_rigid"] = paired_difference(mine, on_rod)

@@ -197,6 +197,13 @@ SUITE_SPECS: MappingProxyType[str, SuiteSpec] = MappingProxyType(
 )
 #: The name that stands for every suite with ``in_all``.
 ALL = "all"
+#: What names a suite's episodes on the flexible plant when both plants run (``nominal@flexible``).
+FLEXIBLE_SUFFIX = "@flexible"
+
+
+def base_suite(name: str) -> str:
+    """The registered suite that ``name`` runs: itself, or the suite of its flexible-plant twin."""
+    return name.removesuffix(FLEXIBLE_SUFFIX)
 
 
 def expand_suites(suite: str) -> tuple[str, ...]:
