@@ -446,9 +446,13 @@ def test_the_old_range_was_only_true_at_lambda_eq_one_half():
 
 def test_info_table_lists_exactly_the_info_keys(env):
     section = atmotether.__doc__.split("## Info")[1].split("##")[0]
-    documented = {line.split("|")[1].strip() for line in section.splitlines() if line.startswith("| ")} - {"key", ""}
+    rows = [line.split("|") for line in section.splitlines() if line.startswith("| ")]
+    documented = {row[1].strip() for row in rows} - {"key", ""}
+    flexible_only = {row[1].strip() for row in rows if "the flexible plant only" in row[3]}
     _, info = env.reset(seed=0)
-    assert documented == set(info)
+    assert documented - flexible_only == set(info)
+    _, info = gym.make("AtmoTether-v0", plant="flexible", tether_segments=6).reset(seed=0)
+    assert documented == set(info) and flexible_only == {"tension_orbiter_N", "slack", "bow_km"}
 
 
 # ---------------------------------------------------------------------- memory over long episodes

@@ -35,6 +35,7 @@ from tether_env.physics import bead, core
 from tether_env.physics.model import pack_params
 from tether_env.physics.params import FlexibleTetherParams, TetherModel, check_range
 from tether_env.physics.state import N_STATE, PHI_DOT, THETA_P, THETA_T, R
+from tether_env.physics.thrust import ThrustLaw
 
 #: Kevlar 49's breaking tension on Table 2's 0.5 mm tether, N: 3.6 GPa on 0.196 mm^2 (707 N).
 KEVLAR_BREAKING_TENSION_N = 3.6e9 * np.pi * 0.25e-3**2
@@ -160,7 +161,7 @@ def flexible_equilibrium(
         If the rigid model has no equilibrium there to start from, or Newton's method does not converge.
     """
     check_range("lambda", lam, -1.0, 1.0)
-    model = model.replace(bulge_amplitude=0.0, thrust_law="held")
+    model = model.replace(bulge_amplitude=0.0, thrust_law=ThrustLaw.HELD)
     rigid = equilibrium_at(model, lam)
     p = pack_params(model)
     lengths, masses = _mesh(model, tether)
