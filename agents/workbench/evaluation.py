@@ -47,7 +47,7 @@ from tether_env import ENV_ID
 from tether_env.envs import kernels
 from tether_env.envs.atmotether import RECOVERY_S, AtmoTetherConfig, AtmoTetherTask
 from tether_env.envs.vector import TetherBatch
-from tether_env.physics.params import check_range
+from tether_env.physics.params import TETHER_STRENGTH_N, check_range
 
 SETTLED_KM = 1.0
 PHASE_BINS = 8  # the orbit suites' results by bulge apex phase
@@ -91,7 +91,7 @@ class EpisodeResult:
         The agent's label ("" until the runner labels it).
     max_tension_N
         The largest tether tension at the probe, N (Kevlar 49 breaks at 707 N on this tether:
-        :data:`TETHER_STRENGTH_N`).
+        :data:`tether_env.physics.params.TETHER_STRENGTH_N`).
     solve_time_median_ms, solve_time_p99_ms, solve_time_max_ms, planner_failures
         For a planner (:class:`~agents.controllers.base.PlannerStatistics`, the NMPC): the median, 99th
         percentile and largest solve time per control step, ms, and its failed solves; NaN and 0 otherwise.
@@ -154,8 +154,6 @@ EPISODE_COLUMNS = (
     "max_tension_N",
     *PLANNER_STATISTICS,
 )
-#: The tether's breaking tension, N: Kevlar 49's 3.6 GPa on Table 2's 0.5 mm diameter (docs/flexible.md).
-TETHER_STRENGTH_N = 3.6e9 * math.pi * 0.25e-3**2
 
 
 def run_episode(env: gym.Env, agent: Predictor, spec: EpisodeSpec) -> EpisodeResult:

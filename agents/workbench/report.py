@@ -19,6 +19,7 @@ import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import gymnasium as gym
@@ -45,6 +46,10 @@ METRICS = (
     "max_residual_altitude_oscillation_km",
     "max_tension_N",
     "over_strength_fraction",
+)
+#: The paired differences an agent's metrics can hold, and what each is against (a row of ``results.md``).
+PAIRED_DIFFERENCES = MappingProxyType(
+    {"paired_return_difference_vs_lqr": "LQR's", "paired_return_difference_vs_rigid": "the rigid plant's"}
 )
 PAPER_SCENARIOS = ("paper-fig10", "paper-fig11")
 FRAME_SCENARIO = "paper-fig11"
@@ -131,18 +136,10 @@ def metric_rows(per_agent: dict[str, dict[str, Any]]) -> list[str]:
                 cell += f" [{_fmt(lo)}, {_fmt(hi)}]"
             cells.append(cell)
         lines.append(f"| {metric} | {' | '.join(cells)} |")
-    if any("paired_return_difference_vs_lqr" in m for m in per_agent.values()):
-        cells = []
-        for m in per_agent.values():
-            d = m.get("paired_return_difference_vs_lqr")
-            cells.append("-" if d is None else f"{_fmt(d['mean'])} [{_fmt(d['ci95'][0])}, {_fmt(d['ci95'][1])}]")
-        lines.append(f"| return - LQR's, paired | {' | '.join(cells)} |")
-    if any("paired_return_difference_vs_rigid" in m for m in per_agent.values()):
-        cells = []
-        for m in per_agent.values():
-            d = m.get("paired_return_difference_vs_rigid")
-            cells.append("-" if d is None else f"{_fmt(d['mean'])} [{_fmt(d['ci95'][0])}, {_fmt(d['ci95'][1])}]")
-        lines.append(f"| return - the rigid plant's, paired | {' | '.join(cells)} |")
+    for key, against in PAIRED_DIFFERENCES.items():
+        if any(key in m for m in per_agent.values()):
+            cells = ["-" if (d := m.get(key)) is None else _interval(d["mean"], d["ci95"]) for m in per_agent.values()]
+            lines.append(f"| return - {against}, paired | {' | '.join(cells)} |")
     if all("normalized_score" in m for m in per_agent.values()):
         cells = [_fmt(m["normalized_score"]) for m in per_agent.values()]
         lines.append(f"| normalised score (trim 0, LQR 100) | {' | '.join(cells)} |")
@@ -164,6 +161,11 @@ def metric_rows(per_agent: dict[str, dict[str, Any]]) -> list[str]:
 def _interval(mean: float, ci: Sequence[float], signed: bool = False) -> str:
     sign = "+" if signed and mean > 0 else ""
     return f"{sign}{_fmt(mean)} [{_fmt(ci[0])}, {_fmt(ci[1])}]"
+
+
+def _paired_cells(per_agent: dict[str, dict[str, Any]], key: str) -> list[str]:
+    """Each agent's paired difference ``key`` as a signed interval, "" where it has none."""
+    return [_interval(d["mean"], d["ci95"], signed=True) if (d := m.get(key)) else "" for m in per_agent.values()]
 
 
 def summary_markdown(results: dict[str, dict[str, dict[str, Any]]], episodes: Sequence[EpisodeResult]) -> str:
@@ -190,19 +192,13 @@ def summary_markdown(results: dict[str, dict[str, dict[str, Any]]], episodes: Se
         rows = {
             "success rate": [_fmt(m["success_rate"]) for m in per_agent.values()],
             "mean return [95% CI]": [_interval(m["mean_return"], m["mean_return_ci95"]) for m in per_agent.values()],
-            "return - LQR's, paired [95% CI]": [
-                _interval(d["mean"], d["ci95"], signed=True) if (d := m.get("paired_return_difference_vs_lqr")) else ""
-                for m in per_agent.values()
-            ],
+            "return - LQR's, paired [95% CI]": _paired_cells(per_agent, "paired_return_difference_vs_lqr"),
             "normalised score": [_fmt(m.get("normalized_score", math.nan)) for m in per_agent.values()],
         }
         if any("paired_return_difference_vs_rigid" in m for m in per_agent.values()):
-            rows["return - the rigid plant's, paired [95% CI]"] = [
-                _interval(d["mean"], d["ci95"], signed=True)
-                if (d := m.get("paired_return_difference_vs_rigid"))
-                else ""
-                for m in per_agent.values()
-            ]
+            rows["return - the rigid plant's, paired [95% CI]"] = _paired_cells(
+                per_agent, "paired_return_difference_vs_rigid"
+            )
         for k, (metric, cells) in enumerate(rows.items()):
             head = f"{suite} ({n})" if k == 0 else ""
             lines.append(f"| {head} | {metric} | {' | '.join(cells)} |")

@@ -33,12 +33,9 @@ from scipy.optimize import root
 from tether_env.analysis.equilibrium import Equilibrium, EquilibriumError, equilibrium_at
 from tether_env.physics import bead, core
 from tether_env.physics.model import pack_params
-from tether_env.physics.params import FlexibleTetherParams, TetherModel, check_range
+from tether_env.physics.params import TETHER_STRENGTH_N, FlexibleTetherParams, TetherModel, check_range
 from tether_env.physics.state import N_STATE, PHI_DOT, THETA_P, THETA_T, R
 from tether_env.physics.thrust import ThrustLaw
-
-#: Kevlar 49's breaking tension on Table 2's 0.5 mm tether, N: 3.6 GPa on 0.196 mm^2 (707 N).
-KEVLAR_BREAKING_TENSION_N = 3.6e9 * np.pi * 0.25e-3**2
 
 
 @dataclass(frozen=True)
@@ -100,8 +97,9 @@ class FlexibleEquilibrium:
 
     @property
     def tension_margin(self) -> float:
-        """Kevlar 49's breaking tension over the largest tension (:data:`KEVLAR_BREAKING_TENSION_N`)."""
-        return float(KEVLAR_BREAKING_TENSION_N / self.tensions.max())
+        """Kevlar 49's breaking tension over the largest tension
+        (:data:`tether_env.physics.params.TETHER_STRENGTH_N`)."""
+        return float(TETHER_STRENGTH_N / self.tensions.max())
 
 
 def _mesh(model: TetherModel, tether: FlexibleTetherParams) -> tuple[NDArray, NDArray]:
@@ -115,8 +113,7 @@ def _rotating(y: NDArray, omega: float) -> None:
     v0 = bead.BEADS + 2 * n
     y[bead.PVX], y[bead.PVY] = -omega * y[bead.PY], omega * y[bead.PX]
     y[bead.PSI_DOT] = omega
-    positions = y[bead.BEADS : v0].reshape(n, 2)
-    y[v0:] = (omega * np.stack([-positions[:, 1], positions[:, 0]], axis=1)).ravel()
+    y[v0:] = (omega * _perp(y[bead.BEADS : v0].reshape(n, 2))).ravel()
 
 
 def _state(z: NDArray, lam: float, p: NDArray, lengths: NDArray, ea: float) -> tuple[NDArray, float, NDArray]:
@@ -289,9 +286,10 @@ def flexible_jacobian(eq: FlexibleEquilibrium) -> NDArray[np.float64]:
     return jac
 
 
-def flexible_modes(eq: FlexibleEquilibrium) -> NDArray[np.complex128]:
-    """The eigenvalues (1/s) of :func:`flexible_jacobian`, sorted by their imaginary part's size."""
-    values = np.linalg.eigvals(flexible_jacobian(eq))
+def flexible_modes(eq: FlexibleEquilibrium, jacobian: NDArray | None = None) -> NDArray[np.complex128]:
+    """The eigenvalues (1/s) of :func:`flexible_jacobian` (or of ``jacobian``, that matrix computed already),
+    sorted by their imaginary part's size."""
+    values = np.linalg.eigvals(flexible_jacobian(eq) if jacobian is None else jacobian)
     return values[np.argsort(np.abs(values.imag) + 1e-12 * np.abs(values.real))]
 
 
@@ -320,11 +318,13 @@ def displaced(
     return y
 
 
-def flexible_plate_mode(eq: FlexibleEquilibrium) -> complex:
-    """The plate's mode of :func:`flexible_jacobian`: the eigenvalue (upper half-plane) in which the probe's
-    attitude and rate take the largest part, by participation factors ``|v_ki w_ik|`` (right and left
-    eigenvectors; invariant to the states' scaling), as :mod:`tether_env.analysis.modes` labels the rod's."""
-    values, left, right = scipy.linalg.eig(flexible_jacobian(eq), left=True, right=True)
+def flexible_plate_mode(eq: FlexibleEquilibrium, jacobian: NDArray | None = None) -> complex:
+    """The plate's mode of :func:`flexible_jacobian` (or of ``jacobian``, that matrix computed already): the
+    eigenvalue (upper half-plane) in which the probe's attitude and rate take the largest part, by
+    participation factors ``|v_ki w_ik|`` (right and left eigenvectors; invariant to the states' scaling), as
+    :mod:`tether_env.analysis.modes` labels the rod's."""
+    matrix = flexible_jacobian(eq) if jacobian is None else jacobian
+    values, left, right = scipy.linalg.eig(matrix, left=True, right=True)
     keep = [i for i in range(bead.state_size(eq.tether.n_segments)) if i != bead.LAM]
     rows = [keep.index(bead.PSI), keep.index(bead.PSI_DOT)]
     participation = np.abs(right * left.conj())

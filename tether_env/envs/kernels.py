@@ -85,10 +85,17 @@ def step_single(x, u, p, dt, n_sub, work, x_eq, obs_scale, state_bound, lam_eq, 
     """
     core.station_keeping(x, u, p, dt * n_sub)
     tension = core.rk4_inplace(x, u, p, dt, n_sub, work)
-    observe(x, u[LAMBDA], p, x_eq, obs_scale, state_bound, obs)
+    return _after_step(x, u[LAMBDA], tension, p, x_eq, obs_scale, state_bound, lam_eq, max_error_m, obs)
+
+
+@njit(cache=True)
+def _after_step(x, lam, tension, p, x_eq, obs_scale, state_bound, lam_eq, max_error_m, obs):
+    """Observe, terminate and reward the state ``x`` reached with ``lam`` applied and ``tension`` at the probe:
+    ``(tension, reward, reason code, dynamic pressure)``, the end of every plant's step."""
+    observe(x, lam, p, x_eq, obs_scale, state_bound, obs)
     code = termination_code(x, tension, x_eq[R], max_error_m)
     q = core.dynamic_pressure(x, p) if code != NON_FINITE else math.nan
-    return tension, reward(x, u[LAMBDA], x_eq, lam_eq), code, q
+    return tension, reward(x, lam, x_eq, lam_eq), code, q
 
 
 @njit(cache=True)
@@ -137,11 +144,7 @@ def step_flexible(
     u[LAMBDA] = lam
     y[bead.LAM] = lam
     bead.to_rigid(y, p, x)
-    observe(x, lam, p, x_eq, obs_scale, state_bound, obs)
-    tension = seg_tension[0]
-    code = termination_code(x, tension, x_eq[R], max_error_m)
-    q = core.dynamic_pressure(x, p) if code != NON_FINITE else math.nan
-    return tension, reward(x, lam, x_eq, lam_eq), code, q
+    return _after_step(x, lam, seg_tension[0], p, x_eq, obs_scale, state_bound, lam_eq, max_error_m, obs)
 
 
 @njit(cache=True)

@@ -245,6 +245,9 @@ class TetherModel:
         return s.m_o + s.eta * s.l_t + s.m_p
 
 
+#: The tether's breaking tension, N: Kevlar 49's 3.6 GPa on Table 2's 0.5 mm diameter (707 N; see
+#: :class:`FlexibleTetherParams` for why Kevlar).
+TETHER_STRENGTH_N = 3.6e9 * math.pi * 0.25e-3**2
 #: The flexible tether's axial stiffness EA accepted, N: from a soft braid's 1 kN to the 1e11 N that makes it
 #: the rigid rod's stiff limit (the plate mode returns to the rod's value only for EA of order 1e9-1e10 N).
 AXIAL_STIFFNESS_RANGE_N = (1e3, 1e11)

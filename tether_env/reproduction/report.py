@@ -60,6 +60,7 @@ from tether_env.analysis.equilibrium import Branch, Equilibrium, equilibrium_at,
 from tether_env.analysis.flexible import (
     FlexibleEquilibrium,
     flexible_equilibrium,
+    flexible_jacobian,
     flexible_modes,
     flexible_plate_mode,
 )
@@ -373,8 +374,9 @@ FLEXIBLE_LENGTHS_KM = (250, 275, 300, 325)
 
 
 def _flexible_row(eq: FlexibleEquilibrium) -> dict[str, Any]:
-    modes = flexible_modes(eq)
-    plate = flexible_plate_mode(eq)
+    jacobian = flexible_jacobian(eq)
+    modes = flexible_modes(eq, jacobian)
+    plate = flexible_plate_mode(eq, jacobian)
     strings = sorted({round(abs(m.imag), 6) for m in modes if 8e-3 < abs(m.imag) < 1.0})  # above the orbit's
     return {
         "altitude_km": eq.altitude_m / 1e3,
