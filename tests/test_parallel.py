@@ -35,5 +35,11 @@ def test_workers_do_not_inherit_the_locks_this_process_holds():
         assert parallel_map(acquires_held, range(2), workers=2) == [True, True]
 
 
+@pytest.mark.parametrize("workers", [0, 1.5, True])
+def test_a_bad_worker_count_names_itself(workers):
+    with pytest.raises(ValueError, match=rf"workers = {workers!r} must be an integer >= 1"):
+        parallel_map(operator.neg, range(3), workers)
+
+
 def test_an_empty_map_starts_no_process():
     assert parallel_map(operator.neg, [], workers=2) == []

@@ -236,6 +236,8 @@ def as_finished(
     workers
         Processes (>= 1); at most one per item is started.
     """
+    if isinstance(workers, bool) or not isinstance(workers, int | np.integer) or workers < 1:
+        raise ValueError(f"workers = {workers!r} must be an integer >= 1")
     items = list(items)
     if workers == 1 or len(items) <= 1:
         yield from enumerate(map(function, items))
