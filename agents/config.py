@@ -47,7 +47,7 @@ import yaml
 
 from agents.errors import ConfigError, MissingFileError
 from tether_env import ENV_ID
-from tether_env.envs.atmotether import AtmoTetherConfig
+from tether_env.envs.atmotether import START_KEYWORDS, AtmoTetherConfig
 
 #: The algorithms, by their rl-baselines3-zoo names: SB3's PPO and SAC, sb3-contrib's TQC and RecurrentPPO.
 ALGORITHMS = ("ppo", "sac", "tqc", "ppo_lstm")
@@ -520,6 +520,83 @@ class ExpertConfig:
         return out
 
 
+#: The top-level key of a training curriculum (:mod:`agents.workbench.curriculum`); rl-baselines3-zoo ignores it
+#: too, and trains on the config's own distribution from the start.
+CURRICULUM_KEY = "curriculum"
+
+#: The ``env_kwargs`` a curriculum stage may set: where episodes start and how long they last. The plant, the
+#: thrust law and the timing stay the config's, so an episode running when the stage changes goes on unchanged.
+STAGE_KEYS = START_KEYWORDS
+
+
+@dataclass(frozen=True)
+class CurriculumConfig:
+    """A training curriculum: the start distribution widened in stages as the agent learns.
+
+    Training begins on ``stages[0]``; the agent moves to the next stage when at least ``promote_at`` of the
+    last ``window`` training episodes of its stage reached the stage's time limit, and from the last listed
+    stage to the config's own ``env_kwargs``, where it stays. Evaluations always use the config's own
+    distribution, so the learning curve measures the task, not the stage.
+
+    Parameters
+    ----------
+    stages
+        Each a mapping of :data:`STAGE_KEYS` to values, applied over the config's ``env_kwargs`` (>= 1 stage).
+    promote_at
+        The share of successful episodes that promotes, (0, 1].
+    window
+        How many of the stage's latest training episodes are counted (>= 1); a stage lasts at least that many.
+    """
+
+    stages: tuple[dict[str, Any], ...]
+    promote_at: float = 0.8
+    window: int = 64
+
+    @classmethod
+    def from_mapping(cls, value: Any, env_kwargs: Mapping[str, Any]) -> CurriculumConfig:
+        """The validated ``curriculum`` mapping of a config whose environments are ``env_kwargs``.
+
+        Raises
+        ------
+        ConfigError
+            For an unknown key, a bad value, a stage keyword outside :data:`STAGE_KEYS` or a stage the
+            environment refuses.
+        """
+        if not isinstance(value, dict):
+            raise ConfigError(f"{CURRICULUM_KEY} = {value!r} must be a mapping with the key 'stages'")
+        known = [f.name for f in fields(cls)]
+        unknown = sorted(map(str, set(value) - set(known)))
+        if unknown:
+            raise ConfigError(f"unknown key(s) {unknown} in {CURRICULUM_KEY}; known: {known}")
+        stages = value.get("stages")
+        if not isinstance(stages, list) or not stages:
+            raise ConfigError(f"{CURRICULUM_KEY}.stages = {stages!r} must be a non-empty list of env_kwargs mappings")
+        for k, stage in enumerate(stages):
+            where = f"{CURRICULUM_KEY}.stages[{k}]"
+            if not isinstance(stage, dict):
+                raise ConfigError(f"{where} = {stage!r} must be a mapping of env_kwargs")
+            outside = sorted(map(str, set(stage) - set(STAGE_KEYS)))
+            if outside:
+                raise ConfigError(
+                    f"{where}: {outside} cannot change during training; a stage may set {list(STAGE_KEYS)}"
+                )
+            try:
+                AtmoTetherConfig.from_kwargs(**{**env_kwargs, **stage})
+            except (TypeError, ValueError) as err:
+                raise ConfigError(f"{where}: {err}") from None
+        promote_at = value.get("promote_at", cls.promote_at)
+        _number(0.0, 1.0, low_open=True)(f"{CURRICULUM_KEY}.promote_at", promote_at, "")
+        window = value.get("window", cls.window)
+        _integer(1)(f"{CURRICULUM_KEY}.window", window, "")
+        return cls(tuple(dict(stage) for stage in stages), float(promote_at), int(window))
+
+    def env_kwargs(self, stage: int, base: Mapping[str, Any]) -> dict[str, Any]:
+        """The environments' keywords in ``stage`` (0 to ``len(stages)``, the last being ``base`` itself)."""
+        if not isinstance(stage, int) or not 0 <= stage <= len(self.stages):
+            raise ValueError(f"stage = {stage!r} must be an integer in [0, {len(self.stages)}]")
+        return dict(base) if stage == len(self.stages) else {**base, **self.stages[stage]}
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """A validated training config.
@@ -536,6 +613,7 @@ class TrainConfig:
     wrappers: the ``vec_env_wrapper`` entries in order, ``(import path, keywords)``.
     raw: the config mapping as read, for saving beside a run.
     expert: the expert initialisation (the file's ``expert_init``), or None for none.
+    curriculum: the training curriculum (the file's ``curriculum``), or None for none.
     """
 
     algorithm: str
@@ -548,6 +626,7 @@ class TrainConfig:
     wrappers: tuple[tuple[str, dict[str, Any]], ...]
     raw: dict[str, Any] = field(repr=False)
     expert: ExpertConfig | None = None
+    curriculum: CurriculumConfig | None = None
 
     @property
     def residual_scale(self) -> float | None:
@@ -766,10 +845,11 @@ def parse_config(raw: Any, algorithm: str) -> TrainConfig:
     """
     if algorithm not in ALGORITHMS:
         raise ConfigError(f"algorithm = {algorithm!r} is not one of {ALGORITHMS}")
-    if not isinstance(raw, dict) or ENV_ID not in raw or not set(raw) <= {ENV_ID, EXPERT_KEY}:
+    if not isinstance(raw, dict) or ENV_ID not in raw or not set(raw) <= {ENV_ID, EXPERT_KEY, CURRICULUM_KEY}:
         keys = sorted(map(str, raw)) if isinstance(raw, dict) else type(raw).__name__
         raise ConfigError(
-            f"a config must map {ENV_ID!r} to its hyperparameters (and may add {EXPERT_KEY!r}), got {keys}"
+            f"a config must map {ENV_ID!r} to its hyperparameters (and may add {EXPERT_KEY!r} and "
+            f"{CURRICULUM_KEY!r}), got {keys}"
         )
     params = raw[ENV_ID]
     if not isinstance(params, dict):
@@ -820,6 +900,7 @@ def parse_config(raw: Any, algorithm: str) -> TrainConfig:
         normalizes = normalize is not None and bool(normalize.get("norm_obs", True))
         residual = any(path == RESIDUAL for path, _ in wrappers)
         expert = ExpertConfig.from_mapping(raw[EXPERT_KEY], algorithm, residual, normalizes)
+    curriculum = CurriculumConfig.from_mapping(raw[CURRICULUM_KEY], env_kwargs) if CURRICULUM_KEY in raw else None
     return TrainConfig(
         algorithm=algorithm,
         n_timesteps=n_timesteps,
@@ -831,6 +912,7 @@ def parse_config(raw: Any, algorithm: str) -> TrainConfig:
         wrappers=wrappers,
         raw=raw,
         expert=expert,
+        curriculum=curriculum,
     )
 
 

@@ -1,8 +1,9 @@
 # PPO on AtmoTether-v0 from scratch, the standard protocol (no expert), in the rl-baselines3-zoo format:
 #   python -m rl_zoo3.train --algo ppo --env AtmoTether-v0 --gym-packages tether_env --conf-file configs/ppo_scratch.yaml
-# and with this project's trainer (atmotether train --config configs/ppo_scratch.yaml --seed 0).
+# and with this project's trainer (atmotether train --config configs/ppo_scratch.yaml --seed 0), which adds the
+# curriculum below (agents/workbench/curriculum.py; the zoo ignores it and trains on env_kwargs from the start).
 AtmoTether-v0:
-  n_timesteps: !!float 1e7
+  n_timesteps: !!float 1.5e7
   policy: MlpPolicy
   n_envs: 32
   normalize: {norm_obs: true, norm_reward: true, gamma: 0.9995}
@@ -27,3 +28,16 @@ AtmoTether-v0:
   ent_coef: 0.0
   max_grad_norm: 0.5
   policy_kwargs: "dict(net_arch=[64, 64], activation_fn=nn.Tanh, log_std_init=-2.5)"
+# The curriculum: the task rewards being within a few km of the target, so from a start 10 km off an untrained
+# policy earns nothing before it loses the tether and losing it costs nothing; from the equilibrium every step
+# held earns nearly 1. Each stage widens the offsets and lengthens the episodes; the agent moves on when 80% of
+# its stage's last 64 episodes held to the time limit, and after the last stage trains on env_kwargs above.
+curriculum:
+  promote_at: 0.8
+  window: 64
+  stages:
+    - {altitude_offset_km: 0.0, episode_duration_s: 250.0, untrimmed_start_probability: 0.0, held_thrust_probability: 0.0}
+    - {altitude_offset_km: 1.0, episode_duration_s: 500.0, untrimmed_start_probability: 0.0, held_thrust_probability: 0.0}
+    - {altitude_offset_km: 3.0, episode_duration_s: 1000.0, untrimmed_start_probability: 0.0, held_thrust_probability: 0.0}
+    - {altitude_offset_km: 6.0, episode_duration_s: 2000.0, untrimmed_start_probability: 0.1, held_thrust_probability: 0.15}
+    - {altitude_offset_km: 10.0, episode_duration_s: 4000.0}

@@ -109,7 +109,32 @@ def _copy(run, tmp_path):
 
 
 def test_the_shipped_configs_are_these():
-    assert sorted(p.stem for p in Path("configs").glob("*")) == sorted(SHIPPED)
+    assert sorted(p.stem for p in Path("configs").glob("*.yaml")) == sorted(SHIPPED)
+    assert sorted(p.name for p in Path("configs").iterdir() if p.suffix != ".yaml") == ["ablation"]
+
+
+#: The ablation of configs/ppo.yaml's expert initialisation (docs/training.md): each file's changes from it.
+ABLATION = {
+    "ppo_bc": {"n_timesteps": 8192, "dagger_rounds": 0, "critic_warmup_steps": 8192, "bc_weight": 0.0},
+    "ppo_dagger": {"n_timesteps": 8192, "critic_warmup_steps": 8192, "bc_weight": 0.0},
+    "ppo_finetune_running": {"freeze_normalization": False, "critic_warmup_steps": 0, "bc_weight": 0.0},
+    "ppo_finetune_frozen": {"critic_warmup_steps": 0, "bc_weight": 0.0},
+    "ppo_finetune_warmup": {"bc_weight": 0.0},
+}
+
+
+@pytest.mark.parametrize("name", sorted(ABLATION))
+def test_each_ablation_config_is_the_ppo_config_less_what_it_says(name):
+    assert sorted(p.stem for p in Path("configs/ablation").glob("*.yaml")) == sorted(ABLATION)
+    full, variant = load_config("configs/ppo.yaml"), load_config(f"configs/ablation/{name}.yaml")
+    changed = {"n_timesteps": variant.n_timesteps} if variant.n_timesteps != full.n_timesteps else {}
+    changed.update({key: value for key, value in vars(variant.expert).items() if value != getattr(full.expert, key)})
+    assert changed == ABLATION[name]
+    assert (variant.env_kwargs, variant.hyperparams, variant.policy_kwargs) == (
+        full.env_kwargs,
+        full.hyperparams,
+        full.policy_kwargs,
+    )
 
 
 @pytest.mark.parametrize("name", sorted(SHIPPED))

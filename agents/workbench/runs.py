@@ -254,6 +254,27 @@ def _read_json(path: Path, key: str) -> Any:
         raise RunFolderError(f"{path} is not a JSON object with {key!r} ({type(err).__name__}: {err})") from None
 
 
+#: The curriculum's promotions (:mod:`agents.workbench.curriculum`): ``{"promotions": [{"stage", "timesteps",
+#: "wall_s"}, ...]}``, one entry per stage reached after the first.
+CURRICULUM = "curriculum.json"
+
+
+def read_promotions(run: Path) -> list[dict[str, Any]]:
+    """The curriculum's promotions recorded in ``run`` (none if it has no curriculum file yet)."""
+    path = run / CURRICULUM
+    if not path.exists():
+        return []
+    promotions = _read_json(path, "promotions")
+    if not isinstance(promotions, list) or not all(isinstance(p, dict) and "timesteps" in p for p in promotions):
+        raise RunFolderError(f"{path}: 'promotions' must be a list of objects with 'timesteps'")
+    return promotions
+
+
+def write_promotions(run: Path, promotions: list[dict[str, Any]]) -> None:
+    """Replace the curriculum file of ``run``."""
+    write_text(run / CURRICULUM, json.dumps({"promotions": promotions}, indent=1))
+
+
 def best_return(run: Path) -> float:
     """The mean evaluation return of the model in ``best/`` (``-inf`` if there is none)."""
     path = run / BEST / BEST_INFO

@@ -49,7 +49,7 @@ from agents.config import POLICIES, SHAPING, ConfigError, TrainConfig, algorithm
 from agents.controllers import model_folder
 from agents.controllers.residual import zero_initial_correction
 from agents.errors import MissingFileError
-from agents.workbench import expert, runs
+from agents.workbench import curriculum, expert, runs
 from agents.workbench.settings import TrainSettings
 from agents.workbench.training_evaluation import PairedEvaluator
 from tether_env.envs.sb3 import AtmoTetherSB3VecEnv, check_seed
@@ -260,7 +260,12 @@ def _learn(
         on_evaluation,
     )
     callbacks = CallbackList(
-        [*expert.callbacks(cfg, run, seed), evaluation, _Checkpoints(run, settings.checkpoint_freq, clock)]
+        [
+            *curriculum.callbacks(cfg, run, clock.elapsed),
+            *expert.callbacks(cfg, run, seed),
+            evaluation,
+            _Checkpoints(run, settings.checkpoint_freq, clock),
+        ]
     )
 
     def record() -> None:
@@ -451,6 +456,7 @@ _PARTIAL_OUTPUTS = (
     runs.BEST,
     runs.CHECKPOINTS,
     model_folder.LEARNING_CURVE,
+    runs.CURRICULUM,
 )
 
 

@@ -263,6 +263,7 @@ __all__ = [
     "RECOVERY_S",
     "RENDER_HISTORY_STEPS",
     "SCENARIOS",
+    "START_KEYWORDS",
     "TETHER_LENGTH_RANGE_KM",
     "AtmoTetherConfig",
     "AtmoTetherEnv",
@@ -287,6 +288,23 @@ TETHER_LENGTH_RANGE_KM = (250.0, 340.0)
 RENDER_HISTORY_STEPS = 20_000
 
 _RESET_OPTIONS = ("altitude_offset_km", "bulge_amplitude", "bulge_apex_longitude_rad", "plant_overrides")
+
+#: The keywords that decide only how an episode starts and when it is truncated, not the plant, its
+#: equilibrium or the step: a batch can change them between episodes (a training curriculum,
+#: :meth:`tether_env.envs.sb3.AtmoTetherSB3VecEnv.set_start_distribution`).
+START_KEYWORDS = (
+    "altitude_offset_km",
+    "attitude_perturbation_rad",
+    "pitch_rate_perturbation_rad_s",
+    "episode_duration_s",
+    "untrimmed_start_probability",
+    "held_thrust_probability",
+    "bulge_amplitude",
+    "bulge_amplitude_range",
+    "density_scale_range",
+    "r_cp_scale_range",
+    "I_p_scale_range",
+)
 
 #: Model fields that each episode sets itself, so a plant override of them would be ignored: what sets each.
 _EPISODE_FIELDS = MappingProxyType(

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import VecEnv
 
 from tether_env.envs import kernels
-from tether_env.envs.atmotether import AtmoTetherConfig, AtmoTetherTask
+from tether_env.envs.atmotether import START_KEYWORDS, AtmoTetherConfig, AtmoTetherTask
 from tether_env.envs.validation import check_seed
 from tether_env.envs.vector import TetherBatch
 from tether_env.physics.state import LAMBDA
@@ -101,6 +101,7 @@ class AtmoTetherSB3VecEnv(VecEnv):
         self.task = AtmoTetherTask(
             AtmoTetherConfig.from_keywords(kwargs, "AtmoTetherSB3VecEnv.__init__", ("num_envs",))
         )
+        self._keywords = dict(kwargs)
         self.batch = TetherBatch(num_envs, self.task)
         self.render_mode = None
         self.envs = [SubEnvironment(self, i) for i in range(self.batch.num_envs)]
@@ -108,6 +109,27 @@ class AtmoTetherSB3VecEnv(VecEnv):
         self._actions: Any = None
         self._waiting = False  # step_async has given actions that step_wait has not used yet
         self._started = False
+
+    def set_start_distribution(self, **kwargs: Any) -> None:
+        """Start the episodes that begin from now on as ``kwargs`` say, over the keywords the batch was made
+        with (no keywords: those alone again). Only :data:`~tether_env.envs.atmotether.START_KEYWORDS` may be
+        given: the plant and its equilibrium stay, so the episodes running go on unchanged, and each is
+        truncated at the new time limit (a training curriculum's stage, :mod:`agents.workbench.curriculum`).
+
+        Raises
+        ------
+        ValueError
+            For a keyword outside ``START_KEYWORDS`` or a value the environment refuses.
+        """
+        fixed = sorted(set(kwargs) - set(START_KEYWORDS))
+        if fixed:
+            raise ValueError(
+                f"set_start_distribution: {fixed} change the plant or the step, not where episodes start; "
+                f"allowed: {list(START_KEYWORDS)}"
+            )
+        config = AtmoTetherConfig.from_keywords({**self._keywords, **kwargs}, "set_start_distribution")
+        self.task = self.batch.task = AtmoTetherTask(config)
+        self.batch.max_steps = self.task.max_steps
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Seeds for the next ``reset``: ``seed + i`` for environment ``i`` (a random one if None).
