@@ -590,12 +590,6 @@ class CurriculumConfig:
         _integer(1)(f"{CURRICULUM_KEY}.window", window, "")
         return cls(tuple(dict(stage) for stage in stages), float(promote_at), int(window))
 
-    def env_kwargs(self, stage: int, base: Mapping[str, Any]) -> dict[str, Any]:
-        """The environments' keywords in ``stage`` (0 to ``len(stages)``, the last being ``base`` itself)."""
-        if not isinstance(stage, int) or not 0 <= stage <= len(self.stages):
-            raise ValueError(f"stage = {stage!r} must be an integer in [0, {len(self.stages)}]")
-        return dict(base) if stage == len(self.stages) else {**base, **self.stages[stage]}
-
 
 @dataclass(frozen=True)
 class TrainConfig:

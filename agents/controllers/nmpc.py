@@ -79,7 +79,7 @@ from tether_env.envs.observation import (
     state_deviation,
 )
 from tether_env.physics.model import pack_params, with_bulge, with_thrust_law
-from tether_env.physics.params import check_range
+from tether_env.physics.params import check_integer, check_range
 from tether_env.physics.state import LAMBDA, N_LINEAR_STATE, N_STATE, PHI, THETA_P, R
 from tether_env.physics.thrust import ThrustLaw
 
@@ -197,12 +197,6 @@ def _check_blocks(blocks: Sequence[int]) -> tuple[int, ...]:
     return tuple(int(b) for b in values)
 
 
-def _check_int(name: str, value: Any, low: int, high: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not low <= value <= high:
-        raise ValueError(f"{name} = {value!r} must be an integer in [{low}, {high}]")
-    return int(value)
-
-
 @dataclass
 class _Plan:
     """One row's warm start: the shooting nodes (N+1, 8) and the blocked lambda values (n_u,)."""
@@ -278,8 +272,9 @@ class NMPCAgent:
         check_range("slew_per_s", slew_per_s, 0.0, low_open=True)
         check_range("tension_floor_N", tension_floor_N, 0.0)
         check_range("attitude_bound_rad", attitude_bound_rad, 0.0, math.pi / 2, low_open=True)
-        self.sqp_iterations = _check_int("sqp_iterations", sqp_iterations, 1, 50)
-        self.start_iterations = _check_int("start_iterations", start_iterations, 1, 50)
+        check_integer("sqp_iterations", sqp_iterations, 1, 50)
+        check_integer("start_iterations", start_iterations, 1, 50)
+        self.sqp_iterations, self.start_iterations = int(sqp_iterations), int(start_iterations)
         if qp_solver not in QP_SOLVERS:
             raise ValueError(f"qp_solver = {qp_solver!r} is not one of {QP_SOLVERS}")
         if jit not in (True, False, "auto"):

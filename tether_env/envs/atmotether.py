@@ -251,7 +251,13 @@ from tether_env.physics.model import (
     with_bulge,
     with_thrust_law,
 )
-from tether_env.physics.params import BULGE_AMPLITUDE_RANGE, FlexibleTetherParams, TetherModel, check_range
+from tether_env.physics.params import (
+    BULGE_AMPLITUDE_RANGE,
+    FlexibleTetherParams,
+    TetherModel,
+    check_integer,
+    check_range,
+)
 from tether_env.physics.state import LAMBDA, N_STATE, THETA_P, THETA_P_DOT, THETA_T, R
 from tether_env.physics.thrust import ThrustLaw
 
@@ -374,9 +380,7 @@ class AtmoTetherConfig:
         if self.bulge_apex_longitude_rad is not None:
             check_range("bulge_apex_longitude_rad", self.bulge_apex_longitude_rad)
         check_range("control_period_s", self.control_period_s, 0.0, 5.0, low_open=True)
-        if not isinstance(self.substeps, (int, np.integer)) or isinstance(self.substeps, bool):
-            raise ValueError(f"substeps = {self.substeps!r} must be an integer in [1, 1000]")
-        check_range("substeps", self.substeps, 1, 1000)
+        check_integer("substeps", self.substeps, 1, 1000)
         if self.episode_duration_s is not None:
             check_range("episode_duration_s", self.episode_duration_s, self.control_period_s, 1e6, low_open=True)
         if self.thrust_law is not None:
@@ -399,8 +403,7 @@ class AtmoTetherConfig:
             return
         self.flexible_tether()  # validates EA, the segments and the damping, naming them
         n = DEFAULT_TETHER_SUBSTEPS if self.tether_substeps is None else self.tether_substeps
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= 1000:
-            raise ValueError(f"tether_substeps = {n!r} must be an integer in [1, 1000]")
+        check_integer("tether_substeps", n, 1, 1000)
         if self.resolved("thrust_law") == ThrustLaw.STATION_KEEPING:
             raise ValueError("thrust_law = 'station_keeping' is not built for plant='flexible'")
         if "l_t" in (self.plant_overrides or {}):

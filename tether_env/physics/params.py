@@ -79,6 +79,14 @@ def check_range(
         raise ValueError(f"{name} = {value!r} is outside the allowed range {allowed}")
 
 
+def check_integer(name: str, value: object, low: int, high: int) -> None:
+    """Raise ``ValueError`` naming ``name``, its value and the allowed range unless ``value`` is an integer
+    (Python's or numpy's; a bool, a float or a string is rejected, not converted) in ``[low, high]``."""
+    integral = isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
+    if not integral or not low <= value <= high:
+        raise ValueError(f"{name} = {value!r} must be an integer in [{low}, {high}]")
+
+
 def _check_positive(obj: object, *names: str) -> None:
     for name in names:
         check_range(name, getattr(obj, name), 0.0, low_open=True)
@@ -284,10 +292,7 @@ class FlexibleTetherParams:
 
     def __post_init__(self) -> None:
         check_range("EA", self.EA, *AXIAL_STIFFNESS_RANGE_N)
-        low, high = SEGMENTS_RANGE
-        n = self.n_segments
-        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or not low <= n <= high:
-            raise ValueError(f"n_segments = {n!r} must be an integer in [{low}, {high}]")
+        check_integer("n_segments", self.n_segments, *SEGMENTS_RANGE)
         check_range("damping_time_s", self.damping_time_s, *DAMPING_TIME_RANGE_S)
         check_range("bottom_segment_m", self.bottom_segment_m, 0.0, low_open=True)
 
