@@ -202,6 +202,30 @@ def add_output_arguments(parser: argparse.ArgumentParser, default: Path, what: s
     )
 
 
+def add_workers_argument(parser: argparse.ArgumentParser, default: int, what: str = "") -> None:
+    """``--workers``: processes, validated later by :func:`check_workers`; ``what`` says what they run."""
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=default,
+        help=f"processes{what}, from 1 to {max_workers()} ({WORKERS_PER_CORE} x the cores) (default: {default})",
+    )
+
+
+def add_agents_argument(parser: argparse.ArgumentParser, default: str | None = "lqr", help: str | None = None) -> None:
+    """``--agents``: a comma-separated list, split by :func:`split_list` and checked by :func:`check_agent_folders`;
+    by default the registered agents, trained runs and policies of one's own."""
+    from agents.controllers.registry import AGENT_SPECS
+
+    parser.add_argument(
+        "--agents",
+        default=default,
+        help=help
+        or f"comma-separated: registered agents ({','.join(AGENT_SPECS)}), LABEL=MODEL_DIR (a trained run) or "
+        "LABEL=package.module:attribute (a policy of your own: a callable obs -> action, or an object with predict)",
+    )
+
+
 def _first_existing(path: Path) -> Path | None:
     """``path`` or the nearest of its parents that exists (``None``: none does, as for a relative path)."""
     for candidate in (path, *path.parents):

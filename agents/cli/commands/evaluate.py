@@ -22,17 +22,16 @@ from pathlib import Path
 from typing import Any
 
 from agents.cli.common import (
-    WORKERS_PER_CORE,
+    add_agents_argument,
     add_output_arguments,
+    add_workers_argument,
     check_agent_folders,
     check_at_least,
     check_seed,
     check_workers,
-    max_workers,
     prepare_output_folder,
     split_list,
 )
-from agents.controllers.registry import AGENT_SPECS
 from agents.errors import UserError
 from agents.workbench.suites import ALL, SUITE_SPECS
 
@@ -41,12 +40,7 @@ log = logging.getLogger(__name__)
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags of ``evaluate``."""
-    parser.add_argument(
-        "--agents",
-        default="lqr",
-        help=f"comma-separated: registered agents ({','.join(AGENT_SPECS)}), LABEL=MODEL_DIR (a trained run) or "
-        "LABEL=package.module:attribute (a policy of your own: a callable obs -> action, or an object with predict)",
-    )
+    add_agents_argument(parser)
     parser.add_argument(
         "--suite",
         default="paper",
@@ -67,13 +61,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run every N-th episode of each random suite (indices 0, N, 2N, ...; paired with the whole suite's; "
         "stratified over the bulge phase in the orbit suites), >= 1 (default: 1, all)",
     )
-    parser.add_argument(
-        "--workers",
-        type=int,
-        default=os.cpu_count() or 1,
-        help=f"processes, from 1 to {max_workers()} ({WORKERS_PER_CORE} x the cores) (default: {os.cpu_count() or 1}, "
-        "the cores)",
-    )
+    add_workers_argument(parser, os.cpu_count() or 1)
     parser.add_argument(
         "--tether-length-km", type=float, default=None, help="tether length of the random suites (default: 300)"
     )

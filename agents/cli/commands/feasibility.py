@@ -19,12 +19,11 @@ from pathlib import Path
 from typing import Any
 
 from agents.cli.common import (
-    WORKERS_PER_CORE,
     add_output_arguments,
+    add_workers_argument,
     check_at_least,
     check_seed,
     check_workers,
-    max_workers,
     prepare_output_folder,
 )
 
@@ -42,9 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cases", type=int, default=4, help="lost episodes to optimise, >= 1")
     parser.add_argument("--knots", type=int, default=16, help="knots of the correction, >= 2")
     parser.add_argument("--max-evaluations", type=int, default=800, help="episodes per optimisation, >= 1")
-    parser.add_argument(
-        "--workers", type=int, default=2, help=f"processes, from 1 to {max_workers()} ({WORKERS_PER_CORE} x the cores)"
-    )
+    add_workers_argument(parser, 2)
 
 
 def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:

@@ -22,12 +22,11 @@ from pathlib import Path
 from typing import Any
 
 from agents.cli.common import (
-    WORKERS_PER_CORE,
     add_output_arguments,
+    add_workers_argument,
     check_at_least,
     check_seed,
     check_workers,
-    max_workers,
     prepare_output_folder,
 )
 from agents.errors import UserError
@@ -53,9 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lost", action="store_true", help="solve only the episodes the reference LQR loses")
     parser.add_argument("--knot-steps", type=int, default=4, help="control steps between lambda knots, in [1, 100]")
     parser.add_argument("--max-iterations", type=int, default=400, help="IPOPT's iteration limit, >= 1")
-    parser.add_argument(
-        "--workers", type=int, default=2, help=f"processes, from 1 to {max_workers()} ({WORKERS_PER_CORE} x the cores)"
-    )
+    add_workers_argument(parser, 2)
 
 
 def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:

@@ -31,14 +31,13 @@ from pathlib import Path
 from typing import Any
 
 from agents.cli.common import (
-    WORKERS_PER_CORE,
     add_output_arguments,
+    add_workers_argument,
     check_at_least,
     check_folder_path,
     check_run_folder,
     check_seed,
     check_workers,
-    max_workers,
     prepare_output_folder,
 )
 from agents.errors import UserError
@@ -52,12 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--suite", choices=list(SUITE_SPECS), default="nominal", help="the evaluation suite")
     parser.add_argument("--episodes", type=int, help="episodes of the suite, >= 1 (default: the suite's own)")
     parser.add_argument("--seed", type=int, default=0, help="the suite's master seed, an integer >= 0")
-    parser.add_argument(
-        "--workers",
-        type=int,
-        default=2,
-        help=f"processes for the episodes, from 1 to {max_workers()} ({WORKERS_PER_CORE} x the cores)",
-    )
+    add_workers_argument(parser, 2, " for the episodes")
     parser.add_argument(
         "--last", type=int, default=10, help="training-time evaluations averaged to choose the seed to ship, >= 1"
     )

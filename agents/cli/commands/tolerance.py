@@ -23,17 +23,16 @@ from pathlib import Path
 from typing import Any
 
 from agents.cli.common import (
-    WORKERS_PER_CORE,
+    add_agents_argument,
     add_output_arguments,
+    add_workers_argument,
     check_agent_folders,
     check_at_least,
     check_seed,
     check_workers,
-    max_workers,
     prepare_output_folder,
     split_list,
 )
-from agents.controllers.registry import AGENT_SPECS
 from agents.errors import UserError
 
 log = logging.getLogger(__name__)
@@ -46,12 +45,7 @@ DEFAULT_PARAMETERS = "density_scale,bulge_amplitude,r_cp_scale,I_p_scale"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags of ``tolerance``."""
-    parser.add_argument(
-        "--agents",
-        default="lqr",
-        help=f"comma-separated: registered agents ({','.join(AGENT_SPECS)}), LABEL=MODEL_DIR (a trained run) or "
-        "LABEL=package.module:attribute",
-    )
+    add_agents_argument(parser)
     parser.add_argument("--episodes", type=int, default=8, help="episodes per grid point and thrust law, >= 1")
     add_output_arguments(parser, Path("tolerance"), "the curves and tables")
     parser.add_argument(
@@ -80,13 +74,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the episodes' length, s (default: the environment's, 1500 s of recovery plus one orbit; shorter "
         "episodes are for a quick look: the success rates are the whole orbit's only at the default)",
     )
-    parser.add_argument(
-        "--workers",
-        type=int,
-        default=os.cpu_count() or 1,
-        help=f"processes, from 1 to {max_workers()} ({WORKERS_PER_CORE} x the cores) (default: {os.cpu_count() or 1}, "
-        "the cores)",
-    )
+    add_workers_argument(parser, os.cpu_count() or 1)
 
 
 def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
