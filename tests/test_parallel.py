@@ -43,3 +43,18 @@ def test_a_bad_worker_count_names_itself(workers):
 
 def test_an_empty_map_starts_no_process():
     assert parallel_map(operator.neg, [], workers=2) == []
+
+
+def threads_here(_: int) -> tuple[int, int]:
+    import numba
+    import torch
+
+    return numba.get_num_threads(), torch.get_num_threads()
+
+
+@pytest.mark.parametrize("workers", [2, 3])
+def test_workers_share_the_cores_instead_of_each_taking_all(monkeypatch, workers):
+    """Each worker's numba and torch threads are the cores divided among the workers (at least one): with the
+    default, a thread per core in every worker, numba's parallel batch step waits for descheduled threads."""
+    monkeypatch.setattr("os.cpu_count", lambda: 2)
+    assert parallel_map(threads_here, range(workers), workers) == [(1, 1)] * workers

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import os
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -30,7 +31,7 @@ import numpy as np
 from tqdm import tqdm
 
 from agents.controllers.base import Agent
-from agents.controllers.registry import BASELINE, REFERENCE, AgentKind, agent_label, make_agent, parse_agent
+from agents.controllers.registry import BASELINE, REFERENCE, agent_label, make_agent
 from agents.workbench.evaluation import (
     BATCH_SIZE,
     EpisodeResult,
@@ -192,14 +193,22 @@ def chunks(specs: Sequence[EpisodeSpec]) -> list[list[EpisodeSpec]]:
     ]
 
 
+def share_cores(threads: int) -> None:
+    """Give this process ``threads`` threads for numba's parallel loops and for torch: a worker among several,
+    or a training run beside another, that kept the default (one per core each) would oversubscribe the cores,
+    and numba's parallel batch step then waits for threads that are not running (measured: two training runs
+    on the two cores, 1,000 steps/s each with the default, 5,000 with one thread each; docs/training.md)."""
+    import numba
+    import torch
+
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    torch.set_num_threads(threads)
+
+
 def run_task(task: Task) -> list[EpisodeResult]:
     """Run one agent on episodes that share their environment keywords, as one batch
     (:func:`agents.workbench.evaluation.run_episodes`)."""
     agent_name, specs = task
-    if parse_agent(agent_name).kind in (AgentKind.LEARNED, AgentKind.RESIDUAL, AgentKind.EXTERNAL):
-        import torch
-
-        torch.set_num_threads(1)  # one per worker process: several would oversubscribe the cores
     return run_labelled(build_agent(agent_name, specs[0].env_kwargs), agent_label(agent_name), specs)
 
 
@@ -242,7 +251,11 @@ def as_finished(
     if workers == 1 or len(items) <= 1:
         yield from enumerate(map(function, items))
         return
-    pool = ProcessPoolExecutor(min(workers, len(items)), mp_context=multiprocessing.get_context("spawn"))
+    n = min(workers, len(items))
+    threads = max(1, (os.cpu_count() or 1) // n)
+    pool = ProcessPoolExecutor(
+        n, mp_context=multiprocessing.get_context("spawn"), initializer=share_cores, initargs=(threads,)
+    )
     try:
         pending: dict[Future[Result], int] = {pool.submit(function, item): i for i, item in enumerate(items)}
         while pending:

@@ -4,8 +4,8 @@
 folder's format is :mod:`agents.workbench.runs`. Training uses the batched
 :class:`~tether_env.envs.sb3.AtmoTetherSB3VecEnv` with ``VecMonitor`` (the task's own returns), the
 training-only reward shaping if the config asks (:mod:`agents.workbench.shaping`) and ``VecNormalize`` if the config
-asks; evaluation a separate batch on seeds of its own; torch one thread (faster on this CPU: see the
-benchmark).
+asks; evaluation a separate batch on seeds of its own; torch and numba one thread each (one core per run, so that
+two runs share this machine's two cores; torch is faster on one thread here anyway: see the benchmark).
 
 * The budget: training stops at a whole rollout (``n_steps * n_envs`` for PPO, ``train_freq * n_envs`` for
   SAC) as near ``n_timesteps`` as there is one, within half a rollout (:meth:`TrainConfig.timesteps_to_train`).
@@ -39,7 +39,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize, sync_envs_normalization
@@ -50,6 +49,7 @@ from agents.controllers import model_folder
 from agents.controllers.residual import zero_initial_correction
 from agents.errors import MissingFileError
 from agents.workbench import curriculum, expert, runs
+from agents.workbench.runner import share_cores
 from agents.workbench.settings import TrainSettings
 from agents.workbench.training_evaluation import PairedEvaluator
 from tether_env.envs.sb3 import AtmoTetherSB3VecEnv, check_seed
@@ -58,7 +58,9 @@ from tether_env.provenance import git_commit, package_versions
 log = logging.getLogger(__name__)
 
 EVAL_ENVS = 4  # the hyperparameter study's objective (agents.workbench.tuning) evaluates on a VecEnv of these
-TORCH_THREADS = 1
+#: Threads of a training run, for torch and for numba's batch step: one core per run, so that two runs share the
+#: two cores of this machine (the default, a thread per core each, oversubscribes them: runner.share_cores).
+TRAINING_THREADS = 1
 
 
 def make_env(cfg: TrainConfig, n_envs: int, seed: int, training: bool, normalize: bool = True) -> VecEnv:
@@ -322,7 +324,7 @@ def _new_model(cfg: TrainConfig, run: Path, seed: int) -> Any:
     """An untrained model of ``cfg`` on fresh training environments seeded with ``seed``, logging into ``run``'s
     TensorBoard folder: the same calls in the same order for a new run and a restarted one, so that both learn
     the same."""
-    torch.set_num_threads(TORCH_THREADS)
+    share_cores(TRAINING_THREADS)
     venv = make_env(cfg, cfg.n_envs, seed, training=True)
     return build_model(cfg, venv, seed, str(run / runs.TENSORBOARD))
 
@@ -420,7 +422,8 @@ def start_run(
                 "command": command,
                 "git_commit": git_commit(),
                 "versions": package_versions(),
-                "torch_threads": TORCH_THREADS,
+                "torch_threads": TRAINING_THREADS,
+                "numba_threads": TRAINING_THREADS,
                 "n_timesteps": cfg.n_timesteps,
                 **asdict(settings),
             }
@@ -531,7 +534,7 @@ def resume_run(
         if restartable(run):
             cfg.check_budget(None if n_timesteps is None else f"--timesteps {n_timesteps}")
             return _restart(run, cfg, info, own, command, progress)
-        torch.set_num_threads(TORCH_THREADS)
+        share_cores(TRAINING_THREADS)
         venv = make_env(cfg, cfg.n_envs, info["seed"], training=True, normalize=False)
         cls = algorithm_class(cfg.algorithm)
         tb = str(run / runs.TENSORBOARD)
