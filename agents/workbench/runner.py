@@ -196,8 +196,9 @@ def chunks(specs: Sequence[EpisodeSpec]) -> list[list[EpisodeSpec]]:
 def share_cores(threads: int) -> None:
     """Give this process ``threads`` threads for numba's parallel loops and for torch: a worker among several,
     or a training run beside another, that kept the default (one per core each) would oversubscribe the cores,
-    and numba's parallel batch step then waits for threads that are not running (measured: two training runs
-    on the two cores, 1,000 steps/s each with the default, 5,000 with one thread each; docs/training.md)."""
+    and numba's parallel batch step then waits for threads that are not running (measured on the 2-core machine:
+    a PPO run beside another trained 250,000 steps, with one evaluation, in 271 s with the default and in 77 s
+    with one thread, though a third process shared the cores then; docs/training.md)."""
     import numba
     import torch
 
