@@ -7,7 +7,7 @@
 #   python -m rl_zoo3.train --algo ppo --env AtmoTether-v0 --gym-packages tether_env --conf-file configs/ppo.yaml
 # The from-scratch protocol is configs/ppo_scratch.yaml.
 AtmoTether-v0:
-  n_timesteps: !!float 1e6
+  n_timesteps: !!float 3e6
   policy: MlpPolicy
   n_envs: 32
   normalize: {norm_obs: true, norm_reward: true, gamma: 0.999}
@@ -29,16 +29,16 @@ AtmoTether-v0:
   max_grad_norm: 0.5
   policy_kwargs: "dict(net_arch=[128, 128], activation_fn=nn.Tanh, log_std_init=-4.0)"
 expert_init:
-  expert_steps: 65536        # 2,048 steps (1,024 s) in each of the 32 environments
+  expert_steps: 262144       # 8,192 steps (4,096 s) in each of the 32 environments
   command_noise: 0.05
-  bc_epochs: 10
+  bc_epochs: 20
   bc_batch_size: 512
   bc_learning_rate: !!float 1e-3
-  dagger_rounds: 1
-  dagger_steps: 65536
+  dagger_rounds: 3
+  dagger_steps: 131072
   log_std: -4.0
   freeze_normalization: true
-  critic_warmup_steps: 262144  # 32 rollouts
+  critic_warmup_steps: 491520  # 60 rollouts
   bc_weight: 1.0
-  bc_anneal_steps: 1000000
+  bc_anneal_steps: 2000000
   bc_steps_per_rollout: 10

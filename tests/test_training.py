@@ -43,6 +43,7 @@ ENV = "AtmoTether-v0"
 #: The shipped configs (configs/<name>.yaml) and the algorithm each file's name gives.
 SHIPPED = {
     "ppo": "ppo",
+    "ppo_light": "ppo",
     "ppo_residual": "ppo",
     "ppo_scratch": "ppo",
     "ppo_lstm": "ppo_lstm",
@@ -113,7 +114,7 @@ def test_the_shipped_configs_are_these():
     assert sorted(p.name for p in Path("configs").iterdir() if p.suffix != ".yaml") == ["ablation"]
 
 
-#: The ablation of configs/ppo.yaml's expert initialisation (docs/training.md): each file's changes from it.
+#: The ablation of configs/ppo_light.yaml's expert initialisation (docs/training.md): each file's changes from it.
 ABLATION = {
     "ppo_bc": {"n_timesteps": 8192, "dagger_rounds": 0, "critic_warmup_steps": 8192, "bc_weight": 0.0},
     "ppo_dagger": {"n_timesteps": 8192, "critic_warmup_steps": 8192, "bc_weight": 0.0},
@@ -124,9 +125,9 @@ ABLATION = {
 
 
 @pytest.mark.parametrize("name", sorted(ABLATION))
-def test_each_ablation_config_is_the_ppo_config_less_what_it_says(name):
+def test_each_ablation_config_is_the_light_config_less_what_it_says(name):
     assert sorted(p.stem for p in Path("configs/ablation").glob("*.yaml")) == sorted(ABLATION)
-    full, variant = load_config("configs/ppo.yaml"), load_config(f"configs/ablation/{name}.yaml")
+    full, variant = load_config("configs/ppo_light.yaml"), load_config(f"configs/ablation/{name}.yaml")
     changed = {"n_timesteps": variant.n_timesteps} if variant.n_timesteps != full.n_timesteps else {}
     changed.update({key: value for key, value in vars(variant.expert).items() if value != getattr(full.expert, key)})
     assert changed == ABLATION[name]

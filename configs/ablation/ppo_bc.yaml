@@ -1,4 +1,4 @@
-# Ablation of configs/ppo.yaml's expert initialisation (docs/training.md, "What each piece adds"):
+# Ablation of configs/ppo_light.yaml's expert initialisation (docs/training.md, "What each piece adds"):
 # behaviour cloning alone: the clone of 65,536 LQR states, no DAgger, no reinforcement learning (one rollout
 # with the actor frozen, so the model is the clone).
 #   atmotether train --config configs/ablation/ppo_bc.yaml --seed 0

@@ -1,4 +1,4 @@
-# Ablation of configs/ppo.yaml's expert initialisation (docs/training.md, "What each piece adds"):
+# Ablation of configs/ppo_light.yaml's expert initialisation (docs/training.md, "What each piece adds"):
 # behaviour cloning and one DAgger round, no reinforcement learning (one rollout with the actor frozen).
 #   atmotether train --config configs/ablation/ppo_dagger.yaml --seed 0
 AtmoTether-v0:

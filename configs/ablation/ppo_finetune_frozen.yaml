@@ -1,4 +1,4 @@
-# Ablation of configs/ppo.yaml's expert initialisation (docs/training.md, "What each piece adds"):
+# Ablation of configs/ppo_light.yaml's expert initialisation (docs/training.md, "What each piece adds"):
 # the same with the observation statistics fitted on the expert's states and frozen.
 #   atmotether train --config configs/ablation/ppo_finetune_frozen.yaml --seed 0
 AtmoTether-v0:

@@ -1,4 +1,4 @@
-# Ablation of configs/ppo.yaml's expert initialisation (docs/training.md, "What each piece adds"):
+# Ablation of configs/ppo_light.yaml's expert initialisation (docs/training.md, "What each piece adds"):
 # the DAgger clone fine-tuned by PPO for 1M steps with VecNormalize's running statistics, no critic warm-up, no
 # cloning term.
 #   atmotether train --config configs/ablation/ppo_finetune_running.yaml --seed 0

@@ -1,4 +1,4 @@
-# Ablation of configs/ppo.yaml's expert initialisation (docs/training.md, "What each piece adds"):
+# Ablation of configs/ppo_light.yaml's expert initialisation (docs/training.md, "What each piece adds"):
 # the same with a critic warm-up of 262,144 steps (the actor frozen) first.
 #   atmotether train --config configs/ablation/ppo_finetune_warmup.yaml --seed 0
 AtmoTether-v0:
