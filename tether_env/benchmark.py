@@ -37,6 +37,13 @@ PPO_SETTINGS = MappingProxyType({"n_steps": 256, "batch_size": 256, "n_epochs": 
 PPO_ENVS = 8
 QUICK_SCALE = 0.05  # the fraction of the steps that --quick measures, once each
 QUICK_PPO_STEPS = 2048
+#: The off-policy comparison (:func:`off_policy_rates`): SB3's SAC against SBX's JAX algorithms, with the settings
+#: of configs/sac.yaml's network and updates, on 8 environments of whole-orbit-length episodes cut to 600 s.
+OFF_POLICY_SETTINGS = MappingProxyType(
+    {"learning_starts": 800, "batch_size": 256, "train_freq": 1, "gradient_steps": 2, "seed": 0, "verbose": 0}
+)
+OFF_POLICY_NET = (256, 256)
+SBX_ALGORITHMS = ("SAC", "CrossQ", "TQC")
 
 
 def best_rate(run: Callable[[], tuple[int, float]], repeats: int) -> float:
@@ -105,6 +112,50 @@ def ppo_rate(make_env: Callable[[], Any], timesteps: int, threads: int) -> tuple
         start = time.perf_counter()
         model.learn(timesteps, reset_num_timesteps=False)
         return timesteps, time.perf_counter() - start
+    finally:
+        torch.set_num_threads(previous)
+
+
+def off_policy_rate(algorithm: Any, timesteps: int, **kwargs: Any) -> tuple[int, float]:
+    """An off-policy ``algorithm`` class (SB3's or SBX's) learning ``timesteps`` steps on 8 normalised
+    environments (:data:`OFF_POLICY_SETTINGS`), after ``learning_starts`` and as many updating steps again (JAX
+    compiles its update on the first): (timesteps, seconds)."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from tether_env.envs.sb3 import AtmoTetherSB3VecEnv
+
+    venv = AtmoTetherSB3VecEnv(PPO_ENVS, action_rate_limit_per_s=0.1, episode_duration_s=600.0)
+    venv.seed(0)
+    net = {"net_arch": list(OFF_POLICY_NET)}
+    model = algorithm(
+        "MlpPolicy", VecNormalize(venv, norm_reward=False), policy_kwargs=net, **OFF_POLICY_SETTINGS, **kwargs
+    )
+    model.learn(2 * OFF_POLICY_SETTINGS["learning_starts"])
+    start = time.perf_counter()
+    model.learn(timesteps, reset_num_timesteps=False)
+    return timesteps, time.perf_counter() - start
+
+
+def off_policy_rates(timesteps: int, repeats: int) -> dict[str, float]:
+    """Steps/s of SB3's SAC (``"sb3_SAC"``, torch on one thread, the reference) and of SBX's SAC, CrossQ and
+    TQC (``"sbx_SAC"``, ...) on the same task, each the best of ``repeats`` runs of ``timesteps`` steps.
+
+    Raises
+    ------
+    ImportError
+        Without the ``sbx-rl`` package (not a dependency of this project: docs/training.md says why).
+    """
+    import sbx
+    import torch
+    from stable_baselines3 import SAC
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        rates = {"sb3_SAC": best_rate(lambda: off_policy_rate(SAC, timesteps, device="cpu"), repeats)}
+        for name in SBX_ALGORITHMS:
+            rates[f"sbx_{name}"] = best_rate(lambda n=name: off_policy_rate(getattr(sbx, n), timesteps), repeats)
+        return rates
     finally:
         torch.set_num_threads(previous)
 
@@ -219,5 +270,13 @@ def benchmark_table(results: dict[str, Any]) -> str:
              f"{t['episode_wall_s']:.1f}, {t['lqr_episode_wall_s']:.2f}"),
             ("  ratio NMPC / LQR", f"{t['ratio_to_lqr']:.0f}"),
         ]  # fmt: skip
+    if "off_policy_steps_per_s" in results:  # off_policy_rates, added by the command's --sbx
+        rates = results["off_policy_steps_per_s"]
+        rows += [
+            (f"{name.replace('_', ' ', 1)} steps/s (8 envs, {'x'.join(map(str, OFF_POLICY_NET))})", f"{v:,.0f}")
+            for name, v in rates.items()
+        ]
+        rows += [(f"  ratio {name.replace('_', ' ', 1)} / sb3 SAC", f"{v / rates['sb3_SAC']:.2f}")
+                 for name, v in rates.items() if name != "sb3_SAC"]  # fmt: skip
     width = max(len(r[0]) for r in rows)
     return "\n".join(["| measurement | value |", "|---|---|", *(f"| {name:<{width}} | {v} |" for name, v in rows)])
