@@ -51,7 +51,7 @@ from gymnasium.utils import seeding
 from numpy.typing import NDArray
 
 from agents.controllers.lqr import LQRAgent
-from agents.controllers.nmpc import DEFAULT_CACHE, _casadi, _check_int, compiled
+from agents.controllers.nmpc import DEFAULT_CACHE, _casadi, compiled
 from agents.workbench.evaluation import EpisodeResult, run_episode
 from agents.workbench.runner import as_finished
 from agents.workbench.suites import EpisodeSpec
@@ -61,7 +61,7 @@ from tether_env.envs import kernels
 from tether_env.envs.atmotether import RECOVERY_S, AtmoTetherConfig, AtmoTetherTask
 from tether_env.envs.observation import OBSERVATION_SCALE, STATE_BOUND
 from tether_env.physics.core import P_BULGE_PHI, P_EXACT_TETHER_DRAG, P_N_QUAD, P_THRUST_LAW
-from tether_env.physics.params import check_range
+from tether_env.physics.params import check_integer, check_range
 from tether_env.physics.state import LAMBDA, N_LINEAR_STATE, N_STATE, PHI, THETA_P, R
 from tether_env.physics.thrust import ThrustLaw
 
@@ -114,8 +114,8 @@ class OracleSettings:
     jit: bool = True
 
     def __post_init__(self) -> None:
-        _check_int("knot_steps", self.knot_steps, 1, 100)
-        _check_int("max_iterations", self.max_iterations, 1, 10000)
+        check_integer("knot_steps", self.knot_steps, 1, 100)
+        check_integer("max_iterations", self.max_iterations, 1, 10000)
         check_range("slew_per_s", self.slew_per_s, 0.0, low_open=True)
         check_range("tension_floor_N", self.tension_floor_N, 0.0)
         check_range("attitude_bound_rad", self.attitude_bound_rad, 0.0, math.pi / 2, low_open=True, high_open=True)
