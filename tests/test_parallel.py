@@ -13,7 +13,10 @@ HELD = threading.Lock()
 
 
 def acquires_held(_: int) -> bool:
-    return HELD.acquire(timeout=2.0)
+    acquired = HELD.acquire(timeout=2.0)
+    if acquired:  # a worker that takes both items must find it free again for the second
+        HELD.release()
+    return acquired
 
 
 @pytest.mark.parametrize("workers", [1, 2])

@@ -60,9 +60,10 @@ def _raw(name: str) -> dict:
 
 def _tiny_config(tmp_path, name: str, **changes) -> str:
     """configs/<name>.yaml with ``changes``, written to ``tmp_path/<name>.yaml`` (its algorithm from the name),
-    without its expert initialisation (tests/test_expert.py tests that)."""
+    without its expert initialisation and curriculum (tests/test_expert.py and test_curriculum.py test them)."""
     raw = _raw(name)
     raw.pop("expert_init", None)
+    raw.pop("curriculum", None)
     raw[ENV].update(changes)
     path = tmp_path / f"{name}.yaml"
     path.write_text(yaml.safe_dump(raw))

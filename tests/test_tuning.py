@@ -37,6 +37,7 @@ TRIAL = ["--trial-timesteps", "256", "--evaluations", "2", "--eval-episodes", "2
 def _tiny_config(tmp_path: Path, name: str = "ppo_residual") -> Path:
     raw = yaml.safe_load((ROOT / "configs" / f"{name}.yaml").read_text())
     raw.pop("expert_init", None)  # tests/test_expert.py tests it
+    raw.pop("curriculum", None)  # tests/test_curriculum.py tests it
     params = raw[ENV]
     params.update(TINY if name.startswith("ppo") else {"n_envs": 2, "learning_starts": 50, "buffer_size": 2000})
     params["env_kwargs"] = {**params["env_kwargs"], "episode_duration_s": 10.0}
