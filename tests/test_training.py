@@ -48,6 +48,7 @@ SHIPPED = {
     "ppo_scratch": "ppo",
     "ppo_lstm": "ppo_lstm",
     "sac": "sac",
+    "sac_expert": "sac",
     "sac_residual": "sac",
     "tqc": "tqc",
 }
