@@ -37,8 +37,8 @@ PPO_SETTINGS = MappingProxyType({"n_steps": 256, "batch_size": 256, "n_epochs": 
 PPO_ENVS = 8
 QUICK_SCALE = 0.05  # the fraction of the steps that --quick measures, once each
 QUICK_PPO_STEPS = 2048
-#: The off-policy comparison (:func:`off_policy_rates`): SB3's SAC against SBX's JAX algorithms, with the settings
-#: of configs/sac.yaml's network and updates, on 8 environments of whole-orbit-length episodes cut to 600 s.
+#: The off-policy comparison (:func:`off_policy_rates`): SB3's SAC against SBX's JAX algorithms on 8 environments
+#: of 600 s episodes, with the issue's measurement settings (a [256, 256] network, two gradient steps per step).
 OFF_POLICY_SETTINGS = MappingProxyType(
     {"learning_starts": 800, "batch_size": 256, "train_freq": 1, "gradient_steps": 2, "seed": 0, "verbose": 0}
 )

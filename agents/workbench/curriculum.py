@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env import VecEnv
 
 from agents.config import CurriculumConfig, TrainConfig
 from agents.workbench import runs
@@ -36,13 +36,12 @@ log = logging.getLogger(__name__)
 
 def tether_vec_env(venv: VecEnv) -> AtmoTetherSB3VecEnv:
     """The batched environments under ``venv``'s wrappers (``VecNormalize``, ``VecMonitor``, shaping)."""
-    while isinstance(venv, VecEnvWrapper):
-        venv = venv.venv
-    if not isinstance(venv, AtmoTetherSB3VecEnv):
+    base = venv.unwrapped  # SB3's: the VecEnv under every VecEnvWrapper
+    if not isinstance(base, AtmoTetherSB3VecEnv):
         raise TypeError(
-            f"a curriculum needs the batched AtmoTetherSB3VecEnv under the wrappers, got {type(venv).__name__}"
+            f"a curriculum needs the batched AtmoTetherSB3VecEnv under the wrappers, got {type(base).__name__}"
         )
-    return venv
+    return base
 
 
 class Curriculum(BaseCallback):
