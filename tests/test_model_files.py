@@ -20,13 +20,14 @@ import yaml
 import agents
 from agents.controllers import manifest, model_folder
 from agents.controllers.model_folder import NormalizationStats, read_model_folder, write_manifest
+from agents.controllers.registry import shipped_agents
 from agents.controllers.sb3 import SB3Agent, load_policy_agent
 from agents.errors import MissingFileError, RunFolderError, UserError
 from scripts import ship
 from tests.helpers import cli_error
 
 ENV = "AtmoTether-v0"
-SHIPPED = ["ppo", "sac", "ppo_residual", "sac_residual"]
+SHIPPED = shipped_agents()
 
 
 def _shipped_copy(tmp_path: Path, name: str = "ppo", as_name: str | None = None) -> Path:

@@ -32,6 +32,7 @@ from agents.config import (
     wrapper_class,
 )
 from agents.controllers import model_folder
+from agents.controllers.registry import shipped_agents
 from agents.controllers.sb3 import SB3Agent
 from agents.errors import MissingFileError, UserError
 from agents.workbench import runs
@@ -43,6 +44,7 @@ ENV = "AtmoTether-v0"
 #: The shipped configs (configs/<name>.yaml) and the algorithm each file's name gives.
 SHIPPED = {
     "ppo": "ppo",
+    "ppo_held": "ppo",
     "ppo_light": "ppo",
     "ppo_residual": "ppo",
     "ppo_scratch": "ppo",
@@ -800,7 +802,7 @@ def test_evaluate_a_run_directory_beside_the_lqr(tmp_path, ppo_run):
         evaluate.main(["--agents", f"ppo={ppo_run}", "--out", str(out)])  # a label must not hide a shipped agent
 
 
-@pytest.mark.parametrize("name", ["ppo", "sac", "ppo_residual", "sac_residual"])
+@pytest.mark.parametrize("name", shipped_agents())
 def test_shipped_models_load_and_act(name):
     import gymnasium as gym
 
@@ -828,7 +830,7 @@ def test_shipped_models_load_and_act(name):
     assert abs(done - cfg.n_timesteps) <= cfg.rollout_steps / 2  # its budget, to within the rollout it stops at
 
 
-@pytest.mark.parametrize("name", ["ppo", "sac", "ppo_residual", "sac_residual"])
+@pytest.mark.parametrize("name", shipped_agents())
 def test_shipped_models_were_trained_from_the_configs_as_they_are(name):
     import agents
 
@@ -843,8 +845,8 @@ def test_shipped_models_were_trained_from_the_configs_as_they_are(name):
     if not info.get("resumes"):  # trained in one go: exactly the config's budget
         assert budget == load_config(f"configs/{name}.yaml").n_timesteps
         assert info["timesteps_done"] == load_config(f"configs/{name}.yaml").timesteps_to_train(0)
-    else:  # stopped and resumed to a stated budget: it trained exactly that
-        assert info["timesteps_done"] == budget
+    else:  # stopped and resumed to a stated budget: that, to within the rollout it stops at
+        assert abs(info["timesteps_done"] - budget) <= load_config(f"configs/{name}.yaml").rollout_steps / 2
 
 
 # --- shaping and the slew limit --------------------------------------------------------------------------

@@ -148,6 +148,12 @@ AGENT_SPECS: MappingProxyType[str, AgentSpec] = MappingProxyType(
             ),
             AgentSpec("nmpc", AgentKind.PLANNER, "nonlinear MPC on the CasADi model (needs casadi)", _nmpc),
             AgentSpec("ppo", AgentKind.LEARNED, "PPO policy cloned from the LQR (configs/ppo.yaml)", algorithm="ppo"),
+            AgentSpec(
+                "ppo_scratch",
+                AgentKind.LEARNED,
+                "PPO from scratch, no expert, with a curriculum (configs/ppo_scratch.yaml)",
+                algorithm="ppo",
+            ),
             AgentSpec("sac", AgentKind.LEARNED, "SAC policy (configs/sac.yaml)", algorithm="sac"),
             AgentSpec("tqc", AgentKind.LEARNED, "sb3-contrib TQC policy (configs/tqc.yaml)", algorithm="tqc"),
             AgentSpec(

@@ -2,8 +2,8 @@
 
     atmotether compare --out comparison [--agents ppo,ppo_residual]   (or: python -m scripts.compare ...)
 
-For each learned agent (``ppo``, ``sac``, ``tqc``, ``ppo_residual``, ``sac_residual``: ``agents/models/<name>``;
-or ``LABEL=MODEL_DIR``, a run folder; by default every one of those five that is shipped):
+For each learned agent (the registry's trained ones, ``agents.controllers.registry.TRAINED``:
+``agents/models/<name>``; or ``LABEL=MODEL_DIR``, a run folder; by default every one of them that is shipped):
 
 * ``learning_curves.png``: mean evaluation return against timesteps and against wall-clock time, from the
   training run's ``learning_curve.csv``, with the LQR's mean return on the same (nominal) distribution as a
@@ -35,6 +35,7 @@ from agents.cli.common import (
     prepare_output_folder,
     split_list,
 )
+from agents.controllers.registry import TRAINED
 from agents.errors import UserError
 
 
@@ -43,8 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_output_arguments(parser, Path("comparison"), "the comparison")
     parser.add_argument(
         "--agents",
-        help="comma-separated: ppo, sac, tqc, ppo_residual, sac_residual or LABEL=MODEL_DIR "
-        "(default: those of the five that are shipped in agents/models)",
+        help=f"comma-separated: {', '.join(TRAINED)} or LABEL=MODEL_DIR "
+        "(default: those of them that are shipped in agents/models)",
     )
     parser.add_argument("--lqr-episodes", type=int, default=100, help="episodes for the LQR's reference line, >= 1")
 
