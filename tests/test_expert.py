@@ -192,18 +192,26 @@ def test_warmup_updates_only_the_critic(algorithm: str) -> None:
     assert _changed(a0, actor)
 
 
-def test_cloning_term_pulls_towards_the_expert_and_fades(tmp_path: Path, held_out) -> None:
+@pytest.mark.parametrize("algorithm", ["ppo", "sac"])
+def test_cloning_term_pulls_towards_the_expert_and_fades(tmp_path: Path, held_out, algorithm: str) -> None:
+    """The same model trained with and without the term (same seed): with it, the actor ends nearer the
+    expert. PPO takes the term's steps after each of its rollouts of n_steps; SAC after each of its rollouts of
+    train_freq (here 1) steps of every environment, between its own gradient steps."""
     obs, labels = held_out
-    cfg = _cfg()
-    model = _model(cfg)
-    expert.freeze_observation_statistics(model.get_vec_normalize_env(), obs)
     data = expert.ExpertDataset(obs, labels)
-    term = expert.CloningTerm(data, weight=1.0, anneal_steps=1024, steps=50, batch_size=256, learning_rate=1e-3, seed=0)
-    before = _action_error(model, obs, labels)
-    model.learn(512, callback=term)
-    assert _action_error(model, obs, labels) < before
-    assert term.current_weight() == pytest.approx(1.0 - model.num_timesteps / 1024)
-    model.learn(1024, callback=term, reset_num_timesteps=False)
+    steps = 50 if algorithm == "ppo" else 1
+    errors = {}
+    for weight in (0.0, 1.0):
+        model = _model(_cfg(algorithm))
+        expert.freeze_observation_statistics(model.get_vec_normalize_env(), obs)
+        term = expert.CloningTerm(
+            data, weight, anneal_steps=4096, steps=steps, batch_size=256, learning_rate=1e-3, seed=0
+        )
+        model.learn(1024, callback=term)  # PPO: two rollouts, the term between them
+        errors[weight] = _action_error(model, obs, labels)
+    assert errors[1.0] < 0.5 * errors[0.0]
+    assert term.current_weight() == pytest.approx(1.0 - model.num_timesteps / 4096)
+    model.learn(4096, callback=term, reset_num_timesteps=False)
     assert term.current_weight() == 0.0
 
 
