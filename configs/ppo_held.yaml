@@ -1,0 +1,43 @@
+# PPO on the held-thrust orbit (the paper's thrust law), initialised on the reference LQR as configs/ppo.yaml
+# is, then fine-tuned with a longer discount: where the linear design loses whole orbits, the loss builds over
+# the dense side of the orbit (docs/orbit.md), 1,400-3,000 s in, beyond gamma = 0.999's 500 s. The
+# orbit_held suite is the measure (docs/training.md, "The held-thrust orbit").
+#   atmotether train --config configs/ppo_held.yaml --seed 0
+# rl-baselines3-zoo reads only the AtmoTether-v0 entry (it ignores expert_init) and trains the same PPO from
+# scratch, in its format:
+#   python -m rl_zoo3.train --algo ppo --env AtmoTether-v0 --gym-packages tether_env --conf-file configs/ppo_held.yaml
+AtmoTether-v0:
+  n_timesteps: !!float 5e6
+  policy: MlpPolicy
+  n_envs: 32
+  normalize: {norm_obs: true, norm_reward: true, gamma: 0.9995}
+  # Every episode with the thrust held (the orbit_held suite's law), offsets to +/-10 km, a quarter of the
+  # starts untrimmed. The LQR agent's slew limit is the agent's too (agents/controllers/sb3.py).
+  env_kwargs:
+    thrust_law: held
+    untrimmed_start_probability: 0.25
+    action_rate_limit_per_s: 0.1
+  n_steps: 256
+  batch_size: 2048
+  n_epochs: 5
+  gamma: 0.9995
+  gae_lambda: 0.99
+  learning_rate: lin_3e-5
+  clip_range: 0.1
+  ent_coef: 0.0
+  max_grad_norm: 0.5
+  policy_kwargs: "dict(net_arch=[128, 128], activation_fn=nn.Tanh, log_std_init=-4.0)"
+expert_init:
+  expert_steps: 262144       # 8,192 steps (4,096 s) in each of the 32 environments
+  command_noise: 0.05
+  bc_epochs: 20
+  bc_batch_size: 512
+  bc_learning_rate: !!float 1e-3
+  dagger_rounds: 3
+  dagger_steps: 131072
+  log_std: -4.0
+  freeze_normalization: true
+  critic_warmup_steps: 983040  # 120 rollouts: the longer discount's values take longer to learn
+  bc_weight: 1.0
+  bc_anneal_steps: 3000000
+  bc_steps_per_rollout: 10
