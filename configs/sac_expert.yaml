@@ -1,11 +1,12 @@
 # SAC on AtmoTether-v0 initialised on the reference LQR: the actor cloned with one DAgger round (its log
 # standard deviation cloned towards exp(-4)), the observation statistics frozen, the replay buffer pre-filled
-# with the expert's transitions and a critic warm-up before the actor moves (agents/workbench/expert.py).
+# with the expert's transitions, a critic warm-up before the actor moves, then a cloning term towards the expert
+# that fades over the run (agents/workbench/expert.py).
 #   atmotether train --config configs/sac_expert.yaml --seed 0
 # rl-baselines3-zoo reads only the AtmoTether-v0 entry and trains the same SAC from scratch:
 #   python -m rl_zoo3.train --algo sac --env AtmoTether-v0 --gym-packages tether_env --conf-file configs/sac_expert.yaml
 AtmoTether-v0:
-  n_timesteps: !!float 4e4
+  n_timesteps: !!float 1e5
   policy: MlpPolicy
   n_envs: 8
   normalize: {norm_obs: true, norm_reward: false}
@@ -36,3 +37,7 @@ expert_init:
   freeze_normalization: true
   prefill_buffer: true
   critic_warmup_steps: 20000
+  # Without the term, the first 20,000 steps of SAC's actor updates lose the clone (docs/training.md).
+  bc_weight: 1.0
+  bc_anneal_steps: 100000
+  bc_steps_per_rollout: 1    # a rollout is train_freq = 1 step of each environment: one step per SAC update
