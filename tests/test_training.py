@@ -48,6 +48,7 @@ SHIPPED = {
     "ppo_light": "ppo",
     "ppo_residual": "ppo",
     "ppo_scratch": "ppo",
+    "ppo_stress": "ppo",
     "ppo_lstm": "ppo_lstm",
     "sac": "sac",
     "sac_expert": "sac",

@@ -154,6 +154,18 @@ AGENT_SPECS: MappingProxyType[str, AgentSpec] = MappingProxyType(
                 "PPO from scratch, no expert, with a curriculum (configs/ppo_scratch.yaml)",
                 algorithm="ppo",
             ),
+            AgentSpec(
+                "ppo_held",
+                AgentKind.LEARNED,
+                "PPO cloned from the LQR, then fine-tuned on held-thrust orbits (configs/ppo_held.yaml)",
+                algorithm="ppo",
+            ),
+            AgentSpec(
+                "ppo_stress",
+                AgentKind.LEARNED,
+                "PPO cloned from the LQR, then fine-tuned on the stress plant (configs/ppo_stress.yaml)",
+                algorithm="ppo",
+            ),
             AgentSpec("sac", AgentKind.LEARNED, "SAC policy (configs/sac.yaml)", algorithm="sac"),
             AgentSpec("tqc", AgentKind.LEARNED, "sb3-contrib TQC policy (configs/tqc.yaml)", algorithm="tqc"),
             AgentSpec(
