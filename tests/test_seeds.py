@@ -12,6 +12,7 @@ import pytest
 import yaml
 
 from agents.controllers.model_folder import write_manifest
+from agents.controllers.registry import TRAINED
 from agents.errors import MissingFileError, UserError
 from agents.workbench import seeds
 from agents.workbench.shipping import choose_run, config_stem, ship_name
@@ -207,7 +208,11 @@ def test_seeds_mistakes_are_one_line(tmp_path, capsys, argv, message):
 @pytest.mark.parametrize(
     ("stem", "extra", "message"),
     [
-        ("ppo", ["--as", "lqr"], "--as 'lqr' is not an agent a model can be shipped as: choose one of ppo, sac"),
+        (
+            "ppo",
+            ["--as", "lqr"],
+            f"--as 'lqr' is not an agent a model can be shipped as: choose one of {', '.join(TRAINED)}",
+        ),
         ("ppo", ["--as", "dqn"], "--as 'dqn' is not an agent a model can be shipped as"),
         ("ppo", ["--as", "sac"], "--as 'sac' does not fit the runs, which are ppo policies: ship them as ppo"),
         ("ppo_residual", ["--as", "ppo"], "which are residual ppo policies: ship them as ppo_residual"),
