@@ -846,8 +846,10 @@ def test_shipped_models_were_trained_from_the_configs_as_they_are(name):
     if not info.get("resumes"):  # trained in one go: exactly the config's budget
         assert budget == load_config(f"configs/{name}.yaml").n_timesteps
         assert info["timesteps_done"] == load_config(f"configs/{name}.yaml").timesteps_to_train(0)
-    else:  # stopped and resumed to a stated budget: that, to within the rollout it stops at
-        assert abs(info["timesteps_done"] - budget) <= load_config(f"configs/{name}.yaml").rollout_steps / 2
+    else:  # stopped and resumed to a stated budget: from its last resume, the whole rollouts nearest that budget
+        resumed = info["resumes"][-1]["from_timesteps"]
+        rest = load_config(f"configs/{name}.yaml").with_timesteps(budget).timesteps_to_train(resumed)
+        assert info["timesteps_done"] == resumed + rest
 
 
 # --- shaping and the slew limit --------------------------------------------------------------------------
