@@ -100,20 +100,45 @@ class FeasibilityResult:
 
 class CorrectedAgent:
     """The reference agent with a known correction ``c(t)`` (piecewise linear through ``knots_s``) added to its
-    command before its slew limit; SB3's ``predict``, for one environment."""
+    command before its slew limit; SB3's ``predict``, for one environment or a batch.
+
+    ``correction`` is (n_knots,), one correction for every row, or (rows, n_knots), one per row of a batch
+    (a population of candidates on copies of one episode). Each row's clock restarts where ``episode_start``
+    says so; the clock is the agent's, so a row must step once per control period from its reset.
+    """
 
     def __init__(self, agent: LQRAgent, knots_s: NDArray, correction: NDArray) -> None:
-        self.agent, self.knots_s, self.correction = agent, knots_s, correction
-        self._time_s = 0.0
+        self.agent, self.knots_s = agent, np.asarray(knots_s, dtype=float)
+        self.correction = np.asarray(correction, dtype=float)
+        if self.correction.shape[-1] != self.knots_s.size or self.correction.ndim > 2:
+            raise ValueError(
+                f"correction must have shape ({self.knots_s.size},) or (rows, {self.knots_s.size}) for "
+                f"{self.knots_s.size} knots, got {self.correction.shape}"
+            )
+        self._time_s: NDArray[np.float64] = np.zeros(1)
+
+    def extra(self, time_s: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The correction at each row's time (rows,), piecewise linear, held at the end knots."""
+        c = np.broadcast_to(self.correction, (time_s.size, self.knots_s.size))
+        j = np.clip(np.searchsorted(self.knots_s, time_s, side="right") - 1, 0, self.knots_s.size - 2)
+        left, right = self.knots_s[j], self.knots_s[j + 1]
+        w = np.clip((time_s - left) / (right - left), 0.0, 1.0)
+        rows = np.arange(time_s.size)
+        return (1.0 - w) * c[rows, j] + w * c[rows, j + 1]
 
     def predict(
         self, observation: NDArray, state: Any = None, episode_start: NDArray | None = None, deterministic: bool = True
     ) -> tuple[NDArray[np.float32], Any]:
-        if episode_start is not None and bool(np.asarray(episode_start).ravel()[0]):
-            self._time_s = 0.0
-        extra = np.interp(self._time_s, self.knots_s, self.correction)
-        self._time_s += self.agent.control_period_s
-        return slew_limited(self.agent.command(observation) + extra, observation, self.agent.max_step), state
+        obs = np.asarray(observation)
+        rows = obs.shape[0] if obs.ndim == 2 else 1
+        if self._time_s.size != rows:
+            self._time_s = np.zeros(rows)
+        if episode_start is not None:
+            self._time_s = np.where(np.asarray(episode_start, dtype=bool).reshape(-1), 0.0, self._time_s)
+        extra = self.extra(self._time_s)
+        self._time_s = self._time_s + self.agent.control_period_s
+        command = self.agent.command(obs) + (extra[:, None] if obs.ndim == 2 else extra)
+        return slew_limited(command, obs, self.agent.max_step), state
 
 
 def run_with_correction(

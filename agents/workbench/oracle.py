@@ -53,6 +53,7 @@ from numpy.typing import NDArray
 from agents.controllers.lqr import LQRAgent
 from agents.controllers.nmpc import DEFAULT_CACHE, _casadi, compiled
 from agents.workbench.evaluation import EpisodeResult, run_episode
+from agents.workbench.plan_search import SearchSettings
 from agents.workbench.runner import as_finished
 from agents.workbench.suites import EpisodeSpec
 from tether_env import ENV_ID
@@ -142,7 +143,14 @@ class OracleResult:
     objective, guess_objective
         The objective of the plan and of the initial guess (the LQR's history where it held).
     replay_deviation_km
-        The largest |dh| difference between the plan and its replay over the steps the replay ran, km.
+        The largest |dh| difference between the plan and its replay over the steps the replay ran, km (NaN
+        for the plan search, whose plan is its closed loop: the replay is the plan).
+    method
+        ``"shooting"`` (this module's IPOPT solve) or ``"search"`` (:mod:`agents.workbench.plan_search`, for
+        which ``status`` is why the search stopped, ``iterations`` its generations and the objectives minus
+        the returns).
+    details
+        The method's own numbers (the search's evaluations, knots, correction and best return per generation).
     """
 
     spec: EpisodeSpec
@@ -155,10 +163,14 @@ class OracleResult:
     objective: float
     guess_objective: float
     replay_deviation_km: float
+    method: str = "shooting"
+    details: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         """The solve's numbers, as plain JSON types."""
         return {
+            "method": self.method,
+            **self.details,
             "status": self.status,
             "iterations": self.iterations,
             "wall_s": self.wall_s,
@@ -496,6 +508,64 @@ def solve_episodes(
     return sorted(results, key=lambda r: order[(r.spec.index, r.spec.scenario)])
 
 
+def search_episodes(
+    specs: Sequence[EpisodeSpec],
+    settings: SearchSettings | None = None,
+    workers: int = 1,
+    on_result: Callable[[OracleResult], None] | None = None,
+) -> list[OracleResult]:
+    """The plan search (:func:`agents.workbench.plan_search.search_plans`) of every spec, as oracle results:
+    the episodes grouped by their environment keywords and each group split over ``workers`` processes, whose
+    populations share batches; in the order of ``specs``, ``on_result`` called as each group's part ends."""
+    from tqdm import tqdm
+
+    settings = settings or SearchSettings()
+    groups: dict[str, list[EpisodeSpec]] = {}
+    for spec in specs:
+        groups.setdefault(repr(sorted(spec.env_kwargs.items())), []).append(spec)
+    jobs = [(group[k::workers], settings) for group in groups.values() for k in range(min(workers, len(group)))]
+    results: list[OracleResult] = []
+    with tqdm(total=len(specs), desc="plan search", unit="ep") as bar:
+        for _, part in as_finished(_search, jobs, workers):
+            for result in part:
+                results.append(result)
+                if on_result is not None:
+                    on_result(result)
+            bar.update(len(part))
+    order = {(s.index, s.scenario): i for i, s in enumerate(specs)}
+    return sorted(results, key=lambda r: order[(r.spec.index, r.spec.scenario)])
+
+
+def _search(job: tuple[list[EpisodeSpec], SearchSettings]) -> list[OracleResult]:
+    from agents.workbench import plan_search
+
+    specs, settings = job
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
+
+    def report(generation: int, best: NDArray[np.float64]) -> None:
+        log.info("plan search, generation %d: best returns %s", generation, np.round(best).astype(int).tolist())
+
+    out = []
+    for found in plan_search.search_plans(specs, settings, report):
+        episode = plan_search.replay(found)
+        lam = np.asarray(episode.series["lambda"] if episode.series else [], dtype=float)
+        dh = np.asarray(episode.series["altitude_error_km"][1:] if episode.series else [], dtype=float)
+        details = {
+            "evaluations": found.evaluations,
+            "search_return": found.best_return,
+            "reference_return": found.reference_return,
+            "replay_return_difference": plan_search.replay_difference(found, episode),
+            "best_return_per_generation": list(found.history),
+            "knots_s": found.knots_s.tolist(),
+            "correction": found.correction.tolist(),
+        }
+        out.append(
+            OracleResult(found.spec, episode, lam, dh, found.stop, len(found.history) - 1, found.wall_s,
+                         -found.best_return, -found.reference_return, math.nan, "search", details)
+        )  # fmt: skip
+    return out
+
+
 def _solve(job: tuple[EpisodeSpec, OracleSettings]) -> OracleResult:
     return solve_episode(*job)
 
@@ -525,7 +595,7 @@ class OracleStudy:
     results: list[OracleResult]
     lost: list[int]
     n_candidates: int
-    settings: OracleSettings
+    settings: OracleSettings | SearchSettings
 
 
 def study(
@@ -534,12 +604,13 @@ def study(
     n_episodes: int | None,
     stride: int,
     lost_only: bool,
-    settings: OracleSettings,
+    settings: OracleSettings | SearchSettings,
     workers: int,
     on_result: Callable[[OracleResult], None] | None = None,
 ) -> OracleStudy:
-    """The LQR on the suite's episodes (every ``stride``-th), then the oracle of each (or of those it loses);
-    ``on_result`` as :func:`solve_episodes`'."""
+    """The LQR on the suite's episodes (every ``stride``-th), then the oracle of each (or of those it loses):
+    direct multiple shooting for :class:`OracleSettings`, the plan search for
+    :class:`~agents.workbench.plan_search.SearchSettings`; ``on_result`` as :func:`solve_episodes`'."""
     from agents.workbench.runner import build_agent, chunks, run_labelled
     from agents.workbench.suites import suite_episodes
 
@@ -553,7 +624,10 @@ def study(
     chosen = [i for i, e in enumerate(reference) if not (lost_only and e.success)]
     solved_specs = [specs[i] for i in chosen]
     log.info("oracle: %d episodes of %s on %d workers", len(solved_specs), suite, workers)
-    results = solve_episodes(solved_specs, settings, workers, on_result)
+    if isinstance(settings, SearchSettings):
+        results = search_episodes(solved_specs, settings, workers, on_result)
+    else:
+        results = solve_episodes(solved_specs, settings, workers, on_result)
     kept = [reference[i] for i in chosen]
     return OracleStudy(suite, kept, results, [k for k, e in enumerate(kept) if not e.success], len(specs), settings)
 
@@ -611,7 +685,8 @@ def write_study(result: OracleStudy, out: Path, command: str, elapsed_s: float) 
         f"{len(result.results)}. Elapsed {elapsed_s:.0f} s.",
         "",
         *(metric_rows(per_agent) if per_agent else ["Nothing to solve.", ""]),
-        "| episode | apex (rad) | start (km) | LQR | oracle | IPOPT | iterations | solve (s) |",
+        "| episode | apex (rad) | start (km) | LQR | oracle | stop (IPOPT's status or the search's) "
+        "| iterations (or generations) | solve (s) |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
@@ -663,7 +738,8 @@ def plot_oracle(result: OracleStudy, path: str, max_columns: int = 13) -> None:
         spec = dataclasses.replace(result.results[k].spec, record=True)
         env = gym.make(ENV_ID, **dict(spec.env_kwargs))
         try:
-            lqr_run = run_episode(env, LQRAgent(env, slew_per_s=result.settings.slew_per_s), spec)
+            slew = {} if isinstance(result.settings, SearchSettings) else {"slew_per_s": result.settings.slew_per_s}
+            lqr_run = run_episode(env, LQRAgent(env, **slew), spec)
         finally:
             env.close()
         for e, style, label in ((lqr_run, "C3", "LQR"), (orc, "C0", "oracle")):

@@ -3,8 +3,10 @@
     atmotether oracle --suite orbit_held --lost --out oracle        (or: python -m scripts.oracle ...)
 
 Runs the reference LQR on the suite's episodes (``--stride`` keeps every N-th, as ``evaluate`` does), keeps
-those it loses if ``--lost`` is given, and solves the oracle of each (:mod:`agents.workbench.oracle`: direct
-multiple shooting over the whole episode with IPOPT, then the plan replayed on the environment). Writes
+those it loses if ``--lost`` is given, and solves the oracle of each, then replays the plan on the environment:
+``--method shooting`` (:mod:`agents.workbench.oracle`: direct multiple shooting over the whole episode with
+IPOPT) or ``--method search`` (:mod:`agents.workbench.plan_search`: CMA-ES over a correction of the LQR's
+command, the populations of the episodes run as rows of shared batches). Writes
 ``progress.jsonl`` (one line per episode as it is solved), ``oracle.json`` (per episode: the LQR's and the
 oracle's outcome and the solve), ``episodes.csv`` (the LQR's
 and the oracle's episodes, the columns of ``evaluate``'s), ``results.json`` and ``results.md`` (both agents on
@@ -50,23 +52,47 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--stride", type=int, default=1, help="solve every N-th episode (as evaluate's), >= 1")
     parser.add_argument("--lost", action="store_true", help="solve only the episodes the reference LQR loses")
-    parser.add_argument("--knot-steps", type=int, default=4, help="control steps between lambda knots, in [1, 100]")
-    parser.add_argument("--max-iterations", type=int, default=400, help="IPOPT's iteration limit, >= 1")
+    parser.add_argument(
+        "--method",
+        choices=("shooting", "search"),
+        default="shooting",
+        help="shooting: direct multiple shooting with IPOPT (needs casadi); search: CMA-ES over a correction of "
+        "the LQR's command, populations batched (needs cma) (default: shooting)",
+    )
+    parser.add_argument(
+        "--knot-steps", type=int, default=4, help="shooting: control steps between lambda knots, in [1, 100]"
+    )
+    parser.add_argument("--max-iterations", type=int, default=400, help="shooting: IPOPT's iteration limit, >= 1")
+    parser.add_argument("--knots", type=int, default=16, help="search: the correction's knots, in [2, 200]")
+    parser.add_argument("--population", type=int, default=16, help="search: candidates per generation, >= 2")
+    parser.add_argument("--generations", type=int, default=40, help="search: most generations per episode, >= 1")
+    parser.add_argument(
+        "--patience", type=int, default=10, help="search: stop an episode after this many generations without gain"
+    )
     add_workers_argument(parser, 2)
 
 
 def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     """Run the study, write the files into ``--out`` and print the table; the results."""
     from agents.workbench.oracle import OracleSettings, plot_oracle, study, write_study
+    from agents.workbench.plan_search import SearchSettings
 
     check_seed("--seed", args.seed)
     check_at_least("--episodes", args.episodes, 1)
     check_at_least("--stride", args.stride, 1)
     check_workers("--workers", args.workers)
+    settings: OracleSettings | SearchSettings
     try:
-        settings = OracleSettings(knot_steps=args.knot_steps, max_iterations=args.max_iterations)
+        if args.method == "search":
+            settings = SearchSettings(
+                n_knots=args.knots, population=args.population, generations=args.generations, patience=args.patience
+            )
+        else:
+            settings = OracleSettings(knot_steps=args.knot_steps, max_iterations=args.max_iterations)
     except ValueError as err:
-        raise UserError(f"--knot-steps / --max-iterations: {err}") from None
+        flags = "--knots / --population / --generations / --patience" if args.method == "search" else (
+            "--knot-steps / --max-iterations")  # fmt: skip
+        raise UserError(f"{flags}: {err}") from None
     prepare_output_folder(args.out, args.overwrite)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     start = time.time()

@@ -1,0 +1,257 @@
+"""The batched plan search: the best correction of the reference LQR's command for an episode, known in advance.
+
+The oracle's second method (``atmotether oracle --method search``; :mod:`agents.workbench.oracle` is the
+first, direct multiple shooting with IPOPT). The plan is the one of :mod:`agents.workbench.feasibility`:
+
+    lambda_k = slew_limit(LQR(obs_k) + c(t_k)),    c piecewise linear through ``n_knots`` values in [-bound, bound],
+
+with the knots evenly spaced over the episode, the episode's start, plant, bulge and thrust law known in
+advance. The search maximises the episode's **return** (the reward every table ranks by, so that the plan's
+row pairs with the other agents' rows on the same metric) by CMA-ES (``cma``, Hansen's reference
+implementation: derivative-free, since the return jumps where an episode ends), starting from no correction,
+the LQR itself.
+
+What makes it affordable is the batch: a generation's candidates are rows of one
+:class:`~tether_env.envs.vector.TetherBatch` (:func:`agents.workbench.evaluation.run_episodes`), and the
+populations of several episodes share a batch, so a whole-orbit episode costs about 0.03 s of one core per
+candidate instead of the 1.3 s of one episode alone. The best plan is then replayed on the environment
+(:func:`~agents.workbench.evaluation.run_episode`); the replay is the result.
+
+A plan that holds the episode proves that one exists (for this actuator and this family of plans); a search
+that finds none is evidence, not proof, that none does. The incumbent is the LQR's own history, so the plan
+is never worse than the LQR on its own episode.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.controllers.lqr import LQRAgent
+from agents.workbench.evaluation import EpisodeResult, run_episode, run_episodes
+from agents.workbench.feasibility import CorrectedAgent
+from agents.workbench.suites import EpisodeSpec
+from tether_env import ENV_ID
+from tether_env.physics.params import check_integer, check_range
+
+
+@dataclass(frozen=True)
+class SearchSettings:
+    """The plan search's budget and CMA-ES settings.
+
+    Parameters
+    ----------
+    n_knots
+        The correction's knots, evenly spaced over the episode, an integer in [2, 200].
+    bound
+        The correction's bound, in (0, 2] (lambda is saturated to [-1, 1] after it).
+    population
+        Candidates per generation per episode, an integer in [2, 1000].
+    generations
+        The most generations per episode, an integer in [1, 10000].
+    patience
+        Generations without an improvement of the best return by more than ``min_improvement`` after
+        which an episode's search stops, an integer in [1, 10000].
+    min_improvement
+        What counts as an improvement of the return, >= 0.
+    sigma
+        CMA-ES's initial step size, in (0, bound].
+    seed
+        CMA-ES's seed, an integer in [1, 2**31 - 1] (``cma`` reads 0 as "from the clock").
+    batch_size
+        Rows of one physics batch, an integer in [1, 4096].
+    """
+
+    n_knots: int = 16
+    bound: float = 0.5
+    population: int = 16
+    generations: int = 60
+    patience: int = 15
+    min_improvement: float = 1.0
+    sigma: float = 0.1
+    seed: int = 1
+    batch_size: int = 64
+
+    def __post_init__(self) -> None:
+        check_integer("n_knots", self.n_knots, 2, 200)
+        check_range("bound", self.bound, 0.0, 2.0, low_open=True)
+        check_integer("population", self.population, 2, 1000)
+        check_integer("generations", self.generations, 1, 10000)
+        check_integer("patience", self.patience, 1, 10000)
+        check_range("min_improvement", self.min_improvement, 0.0)
+        check_range("sigma", self.sigma, 0.0, self.bound, low_open=True)
+        check_integer("seed", self.seed, 1, 2**31 - 1)
+        check_integer("batch_size", self.batch_size, 1, 4096)
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """One episode's plan search.
+
+    Attributes
+    ----------
+    spec
+        The episode.
+    knots_s, correction
+        The knots, s, and the best correction found there (n_knots,).
+    reference_return, best_return
+        The return of the LQR alone (no correction) and of the best plan, as the search's batch ran them.
+    history
+        The best return after each generation (generation 0: the LQR's).
+    evaluations
+        Candidate episodes run.
+    stop
+        Why the search stopped: ``"budget"``, ``"patience"`` or CMA-ES's own criterion.
+    wall_s
+        The search's share of the wall time of its batch (all the episodes searched together), s.
+    """
+
+    spec: EpisodeSpec
+    knots_s: NDArray[np.float64]
+    correction: NDArray[np.float64]
+    reference_return: float
+    best_return: float
+    history: tuple[float, ...]
+    evaluations: int
+    stop: str
+    wall_s: float
+
+
+def _lqr_and_knots(env_kwargs: Mapping[str, Any], n_knots: int) -> tuple[LQRAgent, NDArray[np.float64]]:
+    env = gym.make(ENV_ID, **dict(env_kwargs))
+    try:
+        agent = LQRAgent(env)
+        knots = np.linspace(0.0, env.unwrapped.task.episode_duration_s, int(n_knots))
+    finally:
+        env.close()
+    return agent, knots
+
+
+def episode_returns(
+    lqr: LQRAgent,
+    knots_s: NDArray[np.float64],
+    specs: Sequence[EpisodeSpec],
+    corrections: NDArray[np.float64],
+    batch_size: int,
+) -> NDArray[np.float64]:
+    """The return of each episode ``specs[i]`` with ``corrections[i]`` (rows, n_knots), run in batches of
+    ``batch_size`` rows (every spec with the environment keywords of the first)."""
+    corrections = np.atleast_2d(np.asarray(corrections, dtype=float))
+    if corrections.shape != (len(specs), knots_s.size):
+        raise ValueError(f"corrections must have shape ({len(specs)}, {knots_s.size}), got {corrections.shape}")
+    env_kwargs = dict(specs[0].env_kwargs)
+    out = np.empty(len(specs))
+    for first in range(0, len(specs), batch_size):
+        block = list(specs[first : first + batch_size])
+        padded = np.zeros((batch_size, knots_s.size))  # run_episodes pads a block to batch_size rows
+        padded[: len(block)] = corrections[first : first + len(block)]
+        results = run_episodes(env_kwargs, CorrectedAgent(lqr, knots_s, padded), block, batch_size=batch_size)
+        out[first : first + len(block)] = [r.episode_return for r in results]
+    return out
+
+
+def search_plans(
+    specs: Sequence[EpisodeSpec],
+    settings: SearchSettings = SearchSettings(),
+    on_generation: Callable[[int, NDArray[np.float64]], None] | None = None,
+) -> list[SearchResult]:
+    """The plan search (module docstring) of every episode of ``specs``, their populations in shared batches.
+
+    Parameters
+    ----------
+    specs
+        The episodes, all with the same environment keywords (one suite's).
+    settings
+        The budget and CMA-ES's settings.
+    on_generation
+        Called after each generation with its number and the best return of every episode so far.
+
+    Returns
+    -------
+    list of SearchResult
+        One per episode, in the order of ``specs``.
+
+    Raises
+    ------
+    ValueError
+        If the episodes' environment keywords differ.
+    """
+    try:
+        import cma
+    except ImportError as error:  # pragma: no cover - the tests skip without cma
+        raise ImportError(
+            'the plan search needs cma: install it with `pip install -c constraints.txt -e ".[search]"`'
+        ) from error
+    specs = list(specs)
+    if any(dict(s.env_kwargs) != dict(specs[0].env_kwargs) for s in specs):
+        raise ValueError("specs must share their env_kwargs (search one suite's episodes, or group them first)")
+    begin = time.perf_counter()
+    lqr, knots = _lqr_and_knots(specs[0].env_kwargs, settings.n_knots)
+    n, d = len(specs), knots.size
+    best_c = np.zeros((n, d))
+    best_r = episode_returns(lqr, knots, specs, best_c, settings.batch_size)
+    reference = best_r.copy()
+    history = [[float(r)] for r in best_r]
+    since = np.zeros(n, dtype=int)
+    stops = [""] * n
+    evaluations = np.ones(n, dtype=int)
+    options = {"bounds": [-settings.bound, settings.bound], "popsize": settings.population, "verbose": -9}
+    strategies = [cma.CMAEvolutionStrategy(np.zeros(d), settings.sigma, {**options, "seed": settings.seed + i})
+                  for i in range(n)]  # fmt: skip
+    for generation in range(1, settings.generations + 1):
+        live = [i for i in range(n) if not stops[i]]
+        if not live:
+            break
+        asked = {i: np.asarray(strategies[i].ask()) for i in live}
+        rows = [i for i in live for _ in range(settings.population)]
+        returns = episode_returns(
+            lqr, knots, [specs[i] for i in rows], np.vstack([asked[i] for i in live]), settings.batch_size
+        )
+        for j, i in enumerate(live):
+            r = returns[j * settings.population : (j + 1) * settings.population]
+            strategies[i].tell(list(asked[i]), list(-r))
+            evaluations[i] += r.size
+            k = int(np.argmax(r))
+            since[i] = 0 if r[k] > best_r[i] + settings.min_improvement else since[i] + 1
+            if r[k] > best_r[i]:
+                best_r[i], best_c[i] = r[k], asked[i][k]
+            history[i].append(float(best_r[i]))
+            stopped = strategies[i].stop()
+            if since[i] >= settings.patience:
+                stops[i] = "patience"
+            elif stopped:
+                stops[i] = ",".join(stopped)
+        if on_generation is not None:
+            on_generation(generation, best_r.copy())
+    wall = (time.perf_counter() - begin) / n
+    return [
+        SearchResult(specs[i], knots, best_c[i], float(reference[i]), float(best_r[i]), tuple(history[i]),
+                     int(evaluations[i]), stops[i] or "budget", wall)
+        for i in range(n)
+    ]  # fmt: skip
+
+
+def replay(result: SearchResult) -> EpisodeResult:
+    """The search's best plan run on the environment itself, recorded, labelled ``"oracle"``."""
+    lqr, knots = _lqr_and_knots(result.spec.env_kwargs, result.knots_s.size)
+    env = gym.make(ENV_ID, **dict(result.spec.env_kwargs))
+    try:
+        episode = run_episode(
+            env, CorrectedAgent(lqr, knots, result.correction), dataclasses.replace(result.spec, record=True)
+        )
+    finally:
+        env.close()
+    return dataclasses.replace(episode, agent="oracle")
+
+
+def replay_difference(result: SearchResult, episode: EpisodeResult) -> float:
+    """|replay's return - the search's|: zero when the batch and the environment step alike (NaN if unknown)."""
+    return abs(episode.episode_return - result.best_return) if math.isfinite(result.best_return) else math.nan
