@@ -51,7 +51,20 @@ def test_every_subcommand_has_help_from_any_folder(tmp_path, command):
         "ship": ["runs", "--last", "--check-steps"],
         "compare": ["--out", "--overwrite", "--agents", "--lqr-episodes"],
         "benchmark": ["--json", "--quick", "--overwrite", "--nmpc"],
-        "oracle": ["--suite", "--stride", "--lost", "--knot-steps", "--max-iterations", "--workers", "--out"],
+        "oracle": [
+            "--suite",
+            "--stride",
+            "--lost",
+            "--method",
+            "--knot-steps",
+            "--max-iterations",
+            "--knots",
+            "--population",
+            "--generations",
+            "--patience",
+            "--workers",
+            "--out",
+        ],
     }.get(command, [])
     for flag in flags:
         assert flag in result.stdout, flag

@@ -143,6 +143,24 @@ def test_each_ablation_config_is_the_light_config_less_what_it_says(name):
     )
 
 
+#: What the fine-tuning configs change of configs/ppo.yaml's recipe (docs/training.md, "Fine-tuning that beats
+#: the expert"): a longer discount, a longer critic warm-up and a slower fading of the cloning term.
+FINE_TUNING_CHANGES = {
+    "expert": {"critic_warmup_steps": 983040, "bc_anneal_steps": 3000000},
+    "hyperparams": {"gamma": 0.9995, "gae_lambda": 0.99},
+}
+
+
+@pytest.mark.parametrize("name", ["ppo_held", "ppo_stress"])
+def test_each_fine_tuning_config_is_the_ppo_recipe_with_a_longer_horizon(name):
+    base, variant = load_config("configs/ppo.yaml"), load_config(f"configs/{name}.yaml")
+    expert = {key: value for key, value in vars(variant.expert).items() if value != getattr(base.expert, key)}
+    hyperparams = {key: value for key, value in variant.hyperparams.items() if value != base.hyperparams.get(key)}
+    assert {"expert": expert, "hyperparams": hyperparams} == FINE_TUNING_CHANGES
+    assert set(variant.hyperparams) == set(base.hyperparams) and variant.policy_kwargs == base.policy_kwargs
+    assert variant.normalize == {**base.normalize, "gamma": variant.gamma}  # the reward normaliser's discount too
+
+
 @pytest.mark.parametrize("name", sorted(SHIPPED))
 def test_every_shipped_config_loads(name):
     import torch.nn as nn

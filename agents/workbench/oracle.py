@@ -552,6 +552,7 @@ def _search(job: tuple[list[EpisodeSpec], SearchSettings]) -> list[OracleResult]
         dh = np.asarray(episode.series["altitude_error_km"][1:] if episode.series else [], dtype=float)
         details = {
             "evaluations": found.evaluations,
+            "restarts": found.restarts,
             "search_return": found.best_return,
             "reference_return": found.reference_return,
             "replay_return_difference": plan_search.replay_difference(found, episode),
@@ -598,6 +599,17 @@ class OracleStudy:
     settings: OracleSettings | SearchSettings
 
 
+def select_indices(specs: Sequence[EpisodeSpec], indices: Sequence[int] | None) -> list[EpisodeSpec]:
+    """The episodes of ``specs`` whose index is in ``indices`` (all of them for None); a ``ValueError`` naming
+    the indices that are not among them."""
+    if indices is None:
+        return list(specs)
+    known = {s.index for s in specs}
+    if unknown := sorted(set(indices) - known):
+        raise ValueError(f"indices = {unknown} are not among the episodes {min(known)} to {max(known)} given")
+    return [s for s in specs if s.index in set(indices)]
+
+
 def study(
     suite: str,
     seed: int,
@@ -607,14 +619,16 @@ def study(
     settings: OracleSettings | SearchSettings,
     workers: int,
     on_result: Callable[[OracleResult], None] | None = None,
+    indices: Sequence[int] | None = None,
 ) -> OracleStudy:
-    """The LQR on the suite's episodes (every ``stride``-th), then the oracle of each (or of those it loses):
+    """The LQR on the suite's episodes (every ``stride``-th, or those of ``indices``), then the oracle of each
+    (or of those it loses):
     direct multiple shooting for :class:`OracleSettings`, the plan search for
     :class:`~agents.workbench.plan_search.SearchSettings`; ``on_result`` as :func:`solve_episodes`'."""
     from agents.workbench.runner import build_agent, chunks, run_labelled
     from agents.workbench.suites import suite_episodes
 
-    specs = suite_episodes(suite, seed, n_episodes, stride=stride)
+    specs = select_indices(suite_episodes(suite, seed, n_episodes, stride=stride), indices)
     specs = [s for s in specs if s.env_kwargs.get("thrust_law") != "station_keeping"]
     reference: list[EpisodeResult] = []
     for chunk in chunks(specs):

@@ -3,9 +3,10 @@
 The oracle's second method (``atmotether oracle --method search``; :mod:`agents.workbench.oracle` is the
 first, direct multiple shooting with IPOPT). The plan is the one of :mod:`agents.workbench.feasibility`:
 
-    lambda_k = slew_limit(LQR(obs_k) + c(t_k)),    c piecewise linear through ``n_knots`` values in [-bound, bound],
+    lambda_k = slew_limit(LQR(obs_k) + c(t_k)),    c piecewise linear through its knots, in [-bound, bound],
 
-with the knots evenly spaced over the episode, the episode's start, plant, bulge and thrust law known in
+with the knots evenly spaced over the episode (and optionally more of them early in the recovery, where a
+deep start is lost in seconds: :func:`knot_times`), the episode's start, plant, bulge and thrust law known in
 advance. The search maximises the episode's **return** (the reward every table ranks by, so that the plan's
 row pairs with the other agents' rows on the same metric) by CMA-ES (``cma``, Hansen's reference
 implementation: derivative-free, since the return jumps where an episode ends), starting from no correction,
@@ -40,6 +41,7 @@ from agents.workbench.evaluation import EpisodeResult, run_episode, run_episodes
 from agents.workbench.feasibility import CorrectedAgent
 from agents.workbench.suites import EpisodeSpec
 from tether_env import ENV_ID
+from tether_env.envs.atmotether import RECOVERY_S
 from tether_env.physics.params import check_integer, check_range
 
 
@@ -50,7 +52,12 @@ class SearchSettings:
     Parameters
     ----------
     n_knots
-        The correction's knots, evenly spaced over the episode, an integer in [2, 200].
+        The correction's knots evenly spaced over the episode, an integer in [2, 200].
+    early_knots
+        More knots in the recovery window, spaced geometrically from ``first_knot_s`` to ``RECOVERY_S``, an
+        integer in [0, 100]: a start deep in dense air is lost in seconds, faster than the even grid can act.
+    first_knot_s
+        The first of the early knots after 0, s, in (0, ``RECOVERY_S``).
     bound
         The correction's bound, in (0, 2] (lambda is saturated to [-1, 1] after it).
     population
@@ -59,7 +66,11 @@ class SearchSettings:
         The most generations per episode, an integer in [1, 10000].
     patience
         Generations without an improvement of the best return by more than ``min_improvement`` after
-        which an episode's search stops, an integer in [1, 10000].
+        which an episode's search stops (or restarts), an integer in [1, 10000].
+    restarts
+        Restarts of an episode whose search stopped without a plan that holds it, an integer in [0, 10]:
+        each from the best plan so far with twice the population and twice the step size (capped at
+        ``bound``), as IPOP-CMA-ES (Auger and Hansen 2005) does; ``generations`` is the budget of all of them.
     min_improvement
         What counts as an improvement of the return, >= 0.
     sigma
@@ -71,10 +82,13 @@ class SearchSettings:
     """
 
     n_knots: int = 16
+    early_knots: int = 0
+    first_knot_s: float = 2.0
     bound: float = 0.5
     population: int = 16
     generations: int = 60
     patience: int = 15
+    restarts: int = 0
     min_improvement: float = 1.0
     sigma: float = 0.1
     seed: int = 1
@@ -82,10 +96,13 @@ class SearchSettings:
 
     def __post_init__(self) -> None:
         check_integer("n_knots", self.n_knots, 2, 200)
+        check_integer("early_knots", self.early_knots, 0, 100)
+        check_range("first_knot_s", self.first_knot_s, 0.0, RECOVERY_S, low_open=True, high_open=True)
         check_range("bound", self.bound, 0.0, 2.0, low_open=True)
         check_integer("population", self.population, 2, 1000)
         check_integer("generations", self.generations, 1, 10000)
         check_integer("patience", self.patience, 1, 10000)
+        check_integer("restarts", self.restarts, 0, 10)
         check_range("min_improvement", self.min_improvement, 0.0)
         check_range("sigma", self.sigma, 0.0, self.bound, low_open=True)
         check_integer("seed", self.seed, 1, 2**31 - 1)
@@ -104,10 +121,14 @@ class SearchResult:
         The knots, s, and the best correction found there (n_knots,).
     reference_return, best_return
         The return of the LQR alone (no correction) and of the best plan, as the search's batch ran them.
+    held
+        Whether the best plan's episode succeeded.
     history
         The best return after each generation (generation 0: the LQR's).
     evaluations
         Candidate episodes run.
+    restarts
+        The restarts the search made (``SearchSettings.restarts``).
     stop
         Why the search stopped: ``"budget"``, ``"patience"`` or CMA-ES's own criterion.
     wall_s
@@ -119,17 +140,27 @@ class SearchResult:
     correction: NDArray[np.float64]
     reference_return: float
     best_return: float
+    held: bool
     history: tuple[float, ...]
     evaluations: int
+    restarts: int
     stop: str
     wall_s: float
 
 
-def _lqr_and_knots(env_kwargs: Mapping[str, Any], n_knots: int) -> tuple[LQRAgent, NDArray[np.float64]]:
+def knot_times(settings: SearchSettings, duration_s: float) -> NDArray[np.float64]:
+    """The correction's knots, s: ``n_knots`` evenly over ``duration_s`` and ``early_knots`` geometrically
+    from ``first_knot_s`` to the end of the recovery window (those before ``duration_s``), sorted."""
+    even = np.linspace(0.0, duration_s, settings.n_knots)
+    early = np.geomspace(settings.first_knot_s, RECOVERY_S, settings.early_knots) if settings.early_knots else []
+    return np.unique(np.concatenate([even, [t for t in early if t < duration_s]]))
+
+
+def _lqr_and_knots(env_kwargs: Mapping[str, Any], settings: SearchSettings) -> tuple[LQRAgent, NDArray[np.float64]]:
     env = gym.make(ENV_ID, **dict(env_kwargs))
     try:
         agent = LQRAgent(env)
-        knots = np.linspace(0.0, env.unwrapped.task.episode_duration_s, int(n_knots))
+        knots = knot_times(settings, env.unwrapped.task.episode_duration_s)
     finally:
         env.close()
     return agent, knots
@@ -141,21 +172,22 @@ def episode_returns(
     specs: Sequence[EpisodeSpec],
     corrections: NDArray[np.float64],
     batch_size: int,
-) -> NDArray[np.float64]:
-    """The return of each episode ``specs[i]`` with ``corrections[i]`` (rows, n_knots), run in batches of
-    ``batch_size`` rows (every spec with the environment keywords of the first)."""
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """The return of each episode ``specs[i]`` with ``corrections[i]`` (rows, n_knots), and whether it
+    succeeded, run in batches of ``batch_size`` rows (every spec with the environment keywords of the first)."""
     corrections = np.atleast_2d(np.asarray(corrections, dtype=float))
     if corrections.shape != (len(specs), knots_s.size):
         raise ValueError(f"corrections must have shape ({len(specs)}, {knots_s.size}), got {corrections.shape}")
     env_kwargs = dict(specs[0].env_kwargs)
-    out = np.empty(len(specs))
+    returns, success = np.empty(len(specs)), np.zeros(len(specs), dtype=bool)
     for first in range(0, len(specs), batch_size):
         block = list(specs[first : first + batch_size])
         padded = np.zeros((batch_size, knots_s.size))  # run_episodes pads a block to batch_size rows
         padded[: len(block)] = corrections[first : first + len(block)]
         results = run_episodes(env_kwargs, CorrectedAgent(lqr, knots_s, padded), block, batch_size=batch_size)
-        out[first : first + len(block)] = [r.episode_return for r in results]
-    return out
+        returns[first : first + len(block)] = [r.episode_return for r in results]
+        success[first : first + len(block)] = [r.success for r in results]
+    return returns, success
 
 
 def search_plans(
@@ -194,58 +226,69 @@ def search_plans(
     if any(dict(s.env_kwargs) != dict(specs[0].env_kwargs) for s in specs):
         raise ValueError("specs must share their env_kwargs (search one suite's episodes, or group them first)")
     begin = time.perf_counter()
-    lqr, knots = _lqr_and_knots(specs[0].env_kwargs, settings.n_knots)
+    lqr, knots = _lqr_and_knots(specs[0].env_kwargs, settings)
     n, d = len(specs), knots.size
     best_c = np.zeros((n, d))
-    best_r = episode_returns(lqr, knots, specs, best_c, settings.batch_size)
+    best_r, held = episode_returns(lqr, knots, specs, best_c, settings.batch_size)
     reference = best_r.copy()
     history = [[float(r)] for r in best_r]
     since = np.zeros(n, dtype=int)
     stops = [""] * n
     evaluations = np.ones(n, dtype=int)
-    options = {"bounds": [-settings.bound, settings.bound], "popsize": settings.population, "verbose": -9}
-    strategies = [cma.CMAEvolutionStrategy(np.zeros(d), settings.sigma, {**options, "seed": settings.seed + i})
-                  for i in range(n)]  # fmt: skip
+    restarts = np.zeros(n, dtype=int)
+
+    def strategy(i: int) -> Any:  # IPOP: each restart doubles the population and the step size
+        grow = 2 ** int(restarts[i])
+        options = {"bounds": [-settings.bound, settings.bound], "popsize": settings.population * grow,
+                   "seed": settings.seed + i + 7919 * int(restarts[i]), "verbose": -9}  # fmt: skip
+        return cma.CMAEvolutionStrategy(best_c[i], min(settings.sigma * grow, settings.bound), options)
+
+    strategies = [strategy(i) for i in range(n)]
     for generation in range(1, settings.generations + 1):
         live = [i for i in range(n) if not stops[i]]
         if not live:
             break
         asked = {i: np.asarray(strategies[i].ask()) for i in live}
-        rows = [i for i in live for _ in range(settings.population)]
-        returns = episode_returns(
-            lqr, knots, [specs[i] for i in rows], np.vstack([asked[i] for i in live]), settings.batch_size
-        )
-        for j, i in enumerate(live):
-            r = returns[j * settings.population : (j + 1) * settings.population]
+        returns, success = episode_returns(
+            lqr, knots, [specs[i] for i in live for _ in asked[i]], np.vstack([asked[i] for i in live]),
+            settings.batch_size,
+        )  # fmt: skip
+        first = 0
+        for i in live:
+            rows = slice(first, first + len(asked[i]))
+            first = rows.stop
+            r = returns[rows]
             strategies[i].tell(list(asked[i]), list(-r))
             evaluations[i] += r.size
             k = int(np.argmax(r))
             since[i] = 0 if r[k] > best_r[i] + settings.min_improvement else since[i] + 1
             if r[k] > best_r[i]:
-                best_r[i], best_c[i] = r[k], asked[i][k]
+                best_r[i], best_c[i], held[i] = r[k], asked[i][k], success[rows][k]
             history[i].append(float(best_r[i]))
-            stopped = strategies[i].stop()
-            if since[i] >= settings.patience:
-                stops[i] = "patience"
+            stopped = ",".join(strategies[i].stop()) or ("patience" if since[i] >= settings.patience else "")
+            if stopped and not held[i] and restarts[i] < settings.restarts:
+                restarts[i] += 1
+                strategies[i], since[i] = strategy(i), 0
             elif stopped:
-                stops[i] = ",".join(stopped)
+                stops[i] = stopped
         if on_generation is not None:
             on_generation(generation, best_r.copy())
     wall = (time.perf_counter() - begin) / n
     return [
-        SearchResult(specs[i], knots, best_c[i], float(reference[i]), float(best_r[i]), tuple(history[i]),
-                     int(evaluations[i]), stops[i] or "budget", wall)
+        SearchResult(specs[i], knots, best_c[i], float(reference[i]), float(best_r[i]), bool(held[i]),
+                     tuple(history[i]), int(evaluations[i]), int(restarts[i]), stops[i] or "budget", wall)
         for i in range(n)
     ]  # fmt: skip
 
 
 def replay(result: SearchResult) -> EpisodeResult:
     """The search's best plan run on the environment itself, recorded, labelled ``"oracle"``."""
-    lqr, knots = _lqr_and_knots(result.spec.env_kwargs, result.knots_s.size)
     env = gym.make(ENV_ID, **dict(result.spec.env_kwargs))
     try:
         episode = run_episode(
-            env, CorrectedAgent(lqr, knots, result.correction), dataclasses.replace(result.spec, record=True)
+            env,
+            CorrectedAgent(LQRAgent(env), result.knots_s, result.correction),
+            dataclasses.replace(result.spec, record=True),
         )
     finally:
         env.close()

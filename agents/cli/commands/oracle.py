@@ -36,6 +36,8 @@ from agents.workbench.suites import SUITE_SPECS
 
 log = logging.getLogger(__name__)
 
+SEARCH_FLAGS = "--knots / --early-knots / --population / --generations / --patience / --restarts / --sigma"
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags of ``oracle``."""
@@ -53,6 +55,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stride", type=int, default=1, help="solve every N-th episode (as evaluate's), >= 1")
     parser.add_argument("--lost", action="store_true", help="solve only the episodes the reference LQR loses")
     parser.add_argument(
+        "--indices", default=None, help="solve only these episodes of the suite, comma-separated indices (e.g. 2,98)"
+    )
+    parser.add_argument(
         "--method",
         choices=("shooting", "search"),
         default="shooting",
@@ -68,6 +73,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--generations", type=int, default=40, help="search: most generations per episode, >= 1")
     parser.add_argument(
         "--patience", type=int, default=10, help="search: stop an episode after this many generations without gain"
+    )
+    parser.add_argument(
+        "--early-knots", type=int, default=0, help="search: more knots, geometric over the recovery window, in [0, 100]"
+    )
+    parser.add_argument("--sigma", type=float, default=0.1, help="search: CMA-ES's initial step size, in (0, 0.5]")
+    parser.add_argument(
+        "--restarts",
+        type=int,
+        default=0,
+        help="search: restarts of an episode that stalls unheld, twice the population each (IPOP), in [0, 10]",
     )
     add_workers_argument(parser, 2)
 
@@ -85,14 +100,28 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     try:
         if args.method == "search":
             settings = SearchSettings(
-                n_knots=args.knots, population=args.population, generations=args.generations, patience=args.patience
+                n_knots=args.knots,
+                early_knots=args.early_knots,
+                population=args.population,
+                generations=args.generations,
+                patience=args.patience,
+                restarts=args.restarts,
+                sigma=args.sigma,
             )
         else:
             settings = OracleSettings(knot_steps=args.knot_steps, max_iterations=args.max_iterations)
     except ValueError as err:
-        flags = "--knots / --population / --generations / --patience" if args.method == "search" else (
-            "--knot-steps / --max-iterations")  # fmt: skip
+        flags = SEARCH_FLAGS if args.method == "search" else "--knot-steps / --max-iterations"
         raise UserError(f"{flags}: {err}") from None
+    indices = _indices(args.indices)
+    if indices is not None:
+        from agents.workbench.oracle import select_indices
+        from agents.workbench.suites import suite_episodes
+
+        try:
+            select_indices(suite_episodes(args.suite, args.seed, args.episodes, stride=args.stride), indices)
+        except ValueError as err:
+            raise UserError(f"--indices: {err}") from None
     prepare_output_folder(args.out, args.overwrite)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     start = time.time()
@@ -104,9 +133,24 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
         with open(progress, "a") as fh:
             fh.write(json.dumps(row, default=float) + "\n")
 
-    result = study(args.suite, args.seed, args.episodes, args.stride, args.lost, settings, args.workers, record)
+    result = study(
+        args.suite, args.seed, args.episodes, args.stride, args.lost, settings, args.workers, record, indices
+    )
     markdown = write_study(result, args.out, command, time.time() - start)
     if result.lost:
         plot_oracle(result, str(args.out / "oracle.png"))
     print(markdown)
     return json.loads((args.out / "results.json").read_text())
+
+
+def _indices(text: str | None) -> list[int] | None:
+    """``--indices``: a comma-separated list of episode indices, each an integer >= 0."""
+    if text is None:
+        return None
+    try:
+        values = [int(part) for part in text.split(",")]
+    except ValueError:
+        raise UserError(f"--indices {text!r} must be comma-separated integers, e.g. 2,98") from None
+    if not values or min(values) < 0:
+        raise UserError(f"--indices {text!r} must be integers >= 0")
+    return values
