@@ -144,9 +144,25 @@ def test_the_command_names_a_bad_search_setting_before_it_runs(tmp_path, flags, 
     assert not (tmp_path / "oracle").exists()
 
 
-def test_the_command_runs_the_search_and_writes_its_study(tmp_path):
+def test_the_command_runs_the_search_and_writes_its_study(tmp_path, monkeypatch):
+    """... and records the code's version of the study's start, not of its end."""
+    from agents.workbench import oracle as workbench
     from scripts import oracle
+    from tether_env import provenance
 
+    events: list[str] = []
+
+    def commit() -> str:
+        events.append("commit")
+        return f"commit {len(events)}"
+
+    def study(*args, **kwargs):
+        events.append("study")
+        return run_study(*args, **kwargs)
+
+    run_study = workbench.study
+    monkeypatch.setattr(provenance, "git_commit", commit)
+    monkeypatch.setattr(workbench, "study", study)
     out = tmp_path / "oracle"
     oracle.main(["--suite", "orbit_held", "--indices", "3", "--method", "search", "--generations", "1",
                  "--population", "2", "--workers", "1", "--out", str(out)])  # fmt: skip
@@ -157,3 +173,5 @@ def test_the_command_runs_the_search_and_writes_its_study(tmp_path):
     rows = json.loads((out / "oracle.json").read_text())["episodes"]
     assert [r["oracle"]["method"] for r in rows] == ["search"]
     assert all(r["oracle"]["return"] >= r["lqr"]["return"] - 1e-9 for r in rows)
+    assert events[:2] == ["commit", "study"]
+    assert json.loads((out / "run.json").read_text())["git_commit"] == "commit 1"

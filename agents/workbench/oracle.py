@@ -646,9 +646,10 @@ def study(
     return OracleStudy(suite, kept, results, [k for k, e in enumerate(kept) if not e.success], len(specs), settings)
 
 
-def write_study(result: OracleStudy, out: Path, command: str, elapsed_s: float) -> str:
+def write_study(result: OracleStudy, out: Path, command: str, elapsed_s: float, commit: str | None = None) -> str:
     """``oracle.json``, ``episodes.csv``, ``results.json``, ``results.md`` and ``run.json`` of a study in
-    ``out``; the markdown."""
+    ``out``; the markdown. ``commit``: the code's version when the study started (a study lasts long enough
+    for the checkout to move on); None: now."""
     import csv
     import json
 
@@ -716,7 +717,7 @@ def write_study(result: OracleStudy, out: Path, command: str, elapsed_s: float) 
         "command": command,
         "settings": vars(result.settings),
         "elapsed_s": elapsed_s,
-        "git_commit": git_commit(),
+        "git_commit": commit or git_commit(),
         "versions": package_versions(),
     }
     (out / "run.json").write_text(json.dumps(run_info, indent=1))

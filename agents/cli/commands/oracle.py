@@ -91,6 +91,7 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     """Run the study, write the files into ``--out`` and print the table; the results."""
     from agents.workbench.oracle import OracleSettings, plot_oracle, study, write_study
     from agents.workbench.plan_search import SearchSettings
+    from tether_env.provenance import git_commit
 
     check_seed("--seed", args.seed)
     check_at_least("--episodes", args.episodes, 1)
@@ -124,7 +125,7 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
             raise UserError(f"--indices: {err}") from None
     prepare_output_folder(args.out, args.overwrite)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
-    start = time.time()
+    start, commit = time.time(), git_commit()
     progress = args.out / "progress.jsonl"
 
     def record(solved: Any) -> None:  # one line per solved episode, as it comes: a cut-off run keeps them
@@ -136,7 +137,7 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     result = study(
         args.suite, args.seed, args.episodes, args.stride, args.lost, settings, args.workers, record, indices
     )
-    markdown = write_study(result, args.out, command, time.time() - start)
+    markdown = write_study(result, args.out, command, time.time() - start, commit)
     if result.lost:
         plot_oracle(result, str(args.out / "oracle.png"))
     print(markdown)
