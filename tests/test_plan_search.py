@@ -101,6 +101,15 @@ def test_a_search_that_stalls_without_a_held_plan_restarts_with_twice_the_popula
     assert held.held and held.restarts == 0 and held.evaluations == 1 + 6
 
 
+def test_an_episodes_search_does_not_depend_on_the_episodes_searched_beside_it():
+    settings = SearchSettings(n_knots=3, population=4, generations=2, sigma=0.05)
+    alone = search_plans(_specs(3), settings)[0]
+    beside = search_plans(_specs(1, 3), settings)[1]
+    assert beside.spec == alone.spec
+    np.testing.assert_array_equal(beside.correction, alone.correction)
+    assert beside.history == alone.history
+
+
 def test_the_search_refuses_episodes_of_different_environments():
     with pytest.raises(ValueError, match="share their env_kwargs"):
         search_plans([*_specs(1), *_specs(2, thrust_law="bulge_tracking")], SearchSettings(generations=1))
@@ -114,7 +123,7 @@ def test_the_search_refuses_episodes_of_different_environments():
         ({"generations": 0}, r"generations = 0"),
         ({"sigma": 0.6}, r"sigma = 0.6"),
         ({"bound": 0.0}, r"bound = 0.0"),
-        ({"seed": 0}, r"seed = 0"),
+        ({"seed": -1}, r"seed = -1"),
         ({"restarts": 11}, r"restarts = 11.*\[0, 10\]"),
         ({"early_knots": -1}, r"early_knots = -1.*\[0, 100\]"),
         ({"first_knot_s": 0.0}, r"first_knot_s = 0.0"),

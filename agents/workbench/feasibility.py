@@ -16,8 +16,9 @@ jumps where an episode ends) starts from no correction.
 A found history is a proof that one exists (for that episode, under this actuator model); an optimiser that
 finds none is evidence, not proof, that none does.
 
-:mod:`agents.workbench.oracle` is the gradient-based successor (direct multiple shooting over the whole episode
-with IPOPT); this derivative-free search stays until the oracle answers at least what it did (docs/orbit.md).
+:mod:`agents.workbench.plan_search` searches the same family of plans by CMA-ES with the candidates batched
+(the oracle's ``--method search``), and answers more (docs/orbit.md); this search stays for the table and the
+figure of docs/orbit.md that it produced.
 """
 
 from __future__ import annotations

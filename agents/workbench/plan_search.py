@@ -76,7 +76,9 @@ class SearchSettings:
     sigma
         CMA-ES's initial step size, in (0, bound].
     seed
-        CMA-ES's seed, an integer in [1, 2**31 - 1] (``cma`` reads 0 as "from the clock").
+        The searches' seed, an integer in [0, 2**32 - 1]: an episode's CMA-ES samples from a generator of
+        this seed, the episode's reset seed and the restart, so that its search does not depend on which
+        episodes are searched beside it (their order, the workers).
     batch_size
         Rows of one physics batch, an integer in [1, 4096].
     """
@@ -91,7 +93,7 @@ class SearchSettings:
     restarts: int = 0
     min_improvement: float = 1.0
     sigma: float = 0.1
-    seed: int = 1
+    seed: int = 0
     batch_size: int = 64
 
     def __post_init__(self) -> None:
@@ -105,7 +107,7 @@ class SearchSettings:
         check_integer("restarts", self.restarts, 0, 10)
         check_range("min_improvement", self.min_improvement, 0.0)
         check_range("sigma", self.sigma, 0.0, self.bound, low_open=True)
-        check_integer("seed", self.seed, 1, 2**31 - 1)
+        check_integer("seed", self.seed, 0, 2**32 - 1)
         check_integer("batch_size", self.batch_size, 1, 4096)
 
 
@@ -239,8 +241,11 @@ def search_plans(
 
     def strategy(i: int) -> Any:  # IPOP: each restart doubles the population and the step size
         grow = 2 ** int(restarts[i])
+        # Each search samples from its own generator: cma's default draws from numpy's global one, which the
+        # searches beside it would share.
+        rng = np.random.default_rng([settings.seed, specs[i].seed, int(restarts[i])])
         options = {"bounds": [-settings.bound, settings.bound], "popsize": settings.population * grow,
-                   "seed": settings.seed + i + 7919 * int(restarts[i]), "verbose": -9}  # fmt: skip
+                   "randn": lambda *shape: rng.standard_normal(shape), "verbose": -9}  # fmt: skip
         return cma.CMAEvolutionStrategy(best_c[i], min(settings.sigma * grow, settings.bound), options)
 
     strategies = [strategy(i) for i in range(n)]
