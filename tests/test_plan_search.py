@@ -184,3 +184,17 @@ def test_the_command_runs_the_search_and_writes_its_study(tmp_path, monkeypatch)
     assert all(r["oracle"]["return"] >= r["lqr"]["return"] - 1e-9 for r in rows)
     assert events[:2] == ["commit", "study"]
     assert json.loads((out / "run.json").read_text())["git_commit"] == "commit 1"
+
+
+def test_the_commands_defaults_are_the_search_settings_defaults():
+    import argparse
+
+    from agents.cli.commands import oracle
+
+    parser = argparse.ArgumentParser()
+    oracle.add_arguments(parser)
+    args = parser.parse_args([])
+    flags = {"n_knots": args.knots, "early_knots": args.early_knots, "population": args.population,
+             "generations": args.generations, "patience": args.patience, "restarts": args.restarts,
+             "sigma": args.sigma}  # fmt: skip
+    assert flags == {name: getattr(SearchSettings(), name) for name in flags}

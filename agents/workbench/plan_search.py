@@ -88,8 +88,8 @@ class SearchSettings:
     first_knot_s: float = 2.0
     bound: float = 0.5
     population: int = 16
-    generations: int = 60
-    patience: int = 15
+    generations: int = 40
+    patience: int = 10
     restarts: int = 0
     min_improvement: float = 1.0
     sigma: float = 0.1
