@@ -198,3 +198,14 @@ def test_the_commands_defaults_are_the_search_settings_defaults():
              "generations": args.generations, "patience": args.patience, "restarts": args.restarts,
              "sigma": args.sigma}  # fmt: skip
     assert flags == {name: getattr(SearchSettings(), name) for name in flags}
+
+
+def test_the_search_on_two_workers_finds_what_one_finds():
+    from agents.workbench.oracle import search_episodes
+
+    specs, settings = _specs(1, 2, 3), SearchSettings(n_knots=3, population=4, generations=2, sigma=0.05)
+    one, two = search_episodes(specs, settings, workers=1), search_episodes(specs, settings, workers=2)
+    assert [r.spec for r in two] == specs  # in the order given, though the workers finish in any order
+    for a, b in zip(one, two, strict=True):
+        assert a.method == b.method == "search" and a.episode.episode_return == b.episode.episode_return
+        assert a.details["correction"] == b.details["correction"]

@@ -37,6 +37,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import multiprocessing
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -540,7 +541,8 @@ def _search(job: tuple[list[EpisodeSpec], SearchSettings]) -> list[OracleResult]
     from agents.workbench import plan_search
 
     specs, settings = job
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
+    if multiprocessing.parent_process() is not None:  # a spawned worker logs nowhere until told to
+        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
 
     def report(generation: int, best: NDArray[np.float64]) -> None:
         log.info("plan search, generation %d: best returns %s", generation, np.round(best).astype(int).tolist())
