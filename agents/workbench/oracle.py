@@ -549,15 +549,16 @@ def _search(job: tuple[list[EpisodeSpec], SearchSettings]) -> list[OracleResult]
 
     out = []
     for found in plan_search.search_plans(specs, settings, report):
-        episode = plan_search.replay(found)
-        lam = np.asarray(episode.series["lambda"] if episode.series else [], dtype=float)
-        dh = np.asarray(episode.series["altitude_error_km"][1:] if episode.series else [], dtype=float)
+        episode = plan_search.replay(found)  # recorded: its series are there
+        series = episode.series or {}
+        lam = np.asarray(series["lambda"], dtype=float)
+        dh = np.asarray(series["altitude_error_km"][1:], dtype=float)
         details = {
             "evaluations": found.evaluations,
             "restarts": found.restarts,
             "search_return": found.best_return,
             "reference_return": found.reference_return,
-            "replay_return_difference": plan_search.replay_difference(found, episode),
+            "replay_return_difference": abs(episode.episode_return - found.best_return),
             "best_return_per_generation": list(found.history),
             "knots_s": found.knots_s.tolist(),
             "correction": found.correction.tolist(),

@@ -26,7 +26,6 @@ is never worse than the LQR on its own episode.
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -298,8 +297,3 @@ def replay(result: SearchResult) -> EpisodeResult:
     finally:
         env.close()
     return dataclasses.replace(episode, agent="oracle")
-
-
-def replay_difference(result: SearchResult, episode: EpisodeResult) -> float:
-    """|replay's return - the search's|: zero when the batch and the environment step alike (NaN if unknown)."""
-    return abs(episode.episode_return - result.best_return) if math.isfinite(result.best_return) else math.nan
