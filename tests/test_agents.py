@@ -13,6 +13,7 @@ from agents.workbench.evaluation import EpisodeResult, aggregate
 from agents.workbench.report import METRICS
 from agents.workbench.suites import suite_episodes
 from scripts import evaluate
+from tests.helpers import record_commit_order
 
 
 @pytest.mark.parametrize("scenario", ["paper-fig10", "paper-fig11"])
@@ -106,7 +107,10 @@ def test_aggregate_metrics():
     assert agg["terminations"] == {"slack_tether": 1}
 
 
-def test_evaluate_paper_suite_end_to_end(tmp_path):
+def test_evaluate_paper_suite_end_to_end(tmp_path, monkeypatch):
+    from agents.workbench import runner
+
+    events = record_commit_order(monkeypatch, runner, "run_evaluation")
     results = evaluate.main(["--agents", "lqr", "--suite", "paper", "--out", str(tmp_path), "--workers", "1"])
     lqr = results["paper"]["lqr"]
     for metric in METRICS:
@@ -116,6 +120,7 @@ def test_evaluate_paper_suite_end_to_end(tmp_path):
     assert saved["paper"]["lqr"]["mean_return"] == pytest.approx(lqr["mean_return"])
     run = json.loads((tmp_path / "run.json").read_text())
     assert run["seed"] == 0 and "numpy" in run["versions"]
+    assert events[:2] == ["commit", "work"] and run["git_commit"] == "commit 1"  # the code the episodes ran
     for name in run["figures"]:
         assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
     assert (tmp_path / "episodes.csv").read_text().count("\n") == 5  # the LQR and the trim baseline

@@ -19,6 +19,7 @@ from agents.workbench.evaluation import run_episode
 from agents.workbench.feasibility import CorrectedAgent
 from agents.workbench.plan_search import SearchSettings, episode_returns, knot_times, replay, search_plans
 from agents.workbench.suites import suite_episodes
+from tests.helpers import record_commit_order
 from tether_env.envs.atmotether import RECOVERY_S
 
 SHORT = {"thrust_law": "held", "episode_duration_s": 150.0}
@@ -157,21 +158,8 @@ def test_the_command_runs_the_search_and_writes_its_study(tmp_path, monkeypatch)
     """... and records the code's version of the study's start, not of its end."""
     from agents.workbench import oracle as workbench
     from scripts import oracle
-    from tether_env import provenance
 
-    events: list[str] = []
-
-    def commit() -> str:
-        events.append("commit")
-        return f"commit {len(events)}"
-
-    def study(*args, **kwargs):
-        events.append("study")
-        return run_study(*args, **kwargs)
-
-    run_study = workbench.study
-    monkeypatch.setattr(provenance, "git_commit", commit)
-    monkeypatch.setattr(workbench, "study", study)
+    events = record_commit_order(monkeypatch, workbench, "study")
     out = tmp_path / "oracle"
     oracle.main(["--suite", "orbit_held", "--indices", "3", "--method", "search", "--generations", "1",
                  "--population", "2", "--workers", "1", "--out", str(out)])  # fmt: skip
@@ -182,7 +170,7 @@ def test_the_command_runs_the_search_and_writes_its_study(tmp_path, monkeypatch)
     rows = json.loads((out / "oracle.json").read_text())["episodes"]
     assert [r["oracle"]["method"] for r in rows] == ["search"]
     assert all(r["oracle"]["return"] >= r["lqr"]["return"] - 1e-9 for r in rows)
-    assert events[:2] == ["commit", "study"]
+    assert events[:2] == ["commit", "work"]
     assert json.loads((out / "run.json").read_text())["git_commit"] == "commit 1"
 
 

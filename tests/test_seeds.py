@@ -18,7 +18,7 @@ from agents.workbench import seeds
 from agents.workbench.shipping import choose_run, config_stem, ship_name
 from scripts import seeds as seeds_script
 from scripts import ship
-from tests.helpers import cli_error
+from tests.helpers import cli_error, record_commit_order
 
 ENV = "AtmoTether-v0"
 
@@ -332,11 +332,13 @@ def _short_episodes(monkeypatch, duration_s: float = 200.0) -> None:
 
 def test_seeds_end_to_end_on_tiny_runs(tmp_path, monkeypatch, tiny_runs, capsys):
     _short_episodes(monkeypatch)
+    events = record_commit_order(monkeypatch, seeds, "seeds_report")
     out = tmp_path / "seeds"
     argv = [*map(str, tiny_runs), "--out", str(out), "--suite", "nominal", "--episodes", "2", "--lqr-episodes", "4"]
     report = seeds_script.main([*argv, "--no-progress"])
     assert sorted(p.name for p in out.iterdir()) == ["episodes.csv", "seeds.json", "seeds.md", "seeds.png"]
     assert json.loads((out / "seeds.json").read_text()) == json.loads(json.dumps(report))
+    assert events[:2] == ["commit", "work"] and report["git_commit"] == "commit 1"  # the code the episodes ran
     assert [(r["config"], r["seed"]) for r in report["runs"]] == [("ppo_residual", 0), ("ppo_residual", 1), ("ppo", 0)]
     assert list(report["configs"]) == ["ppo_residual", "ppo"]
     with (out / "episodes.csv").open() as fh:

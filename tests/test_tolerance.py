@@ -17,6 +17,7 @@ from agents.cli.common import command_parser
 from agents.errors import UserError
 from agents.workbench import tolerance
 from agents.workbench.suites import suite_episodes
+from tests.helpers import record_commit_order
 
 SHORT = 20.0  # s: 40 control steps
 
@@ -193,13 +194,15 @@ def test_the_help_shows_the_defaults():
         assert shown in text, shown
 
 
-def test_the_command_writes_its_files(tmp_path, capsys):
+def test_the_command_writes_its_files(tmp_path, monkeypatch, capsys):
+    events = record_commit_order(monkeypatch, tolerance, "run_tolerance")
     out = tmp_path / "tol"
     argv = ["tolerance", "--agents", "lqr", "--episodes", "2", "--parameters", "I_p_scale", "--thrust-laws", "held"]
     argv += ["--episode-duration-s", str(SHORT), "--stress-episodes", "3", "--workers", "1", "--out", str(out)]
     cli.main(argv)
     run = json.loads((out / "run.json").read_text())
     assert sorted(p.name for p in out.iterdir()) == sorted(run["files"])
+    assert events[:2] == ["commit", "work"] and run["git_commit"] == "commit 1"  # the code the episodes ran
     written = {
         "tolerance.csv",
         "tolerance.json",

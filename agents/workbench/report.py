@@ -269,7 +269,7 @@ def _orbit_markdown(per_agent: dict[str, dict[str, Any]]) -> list[str]:
     return lines
 
 
-def write_evaluation(evaluation: Evaluation, out: Path, command: str = "") -> list[str]:
+def write_evaluation(evaluation: Evaluation, out: Path, command: str = "", commit: str | None = None) -> list[str]:
     """Write every file of ``evaluation`` into the folder ``out`` (which must exist); the figures' names.
 
     Parameters
@@ -280,6 +280,8 @@ def write_evaluation(evaluation: Evaluation, out: Path, command: str = "") -> li
         The folder, which must exist; files of the same names are replaced.
     command
         The command line that made it, for ``results.md`` and ``run.json``.
+    commit
+        The code's commit when the episodes started, for ``run.json``; None reads it now.
 
     Returns
     -------
@@ -311,7 +313,7 @@ def write_evaluation(evaluation: Evaluation, out: Path, command: str = "") -> li
         "stride": plan.stride,
         "plant": plan.plant,
         "elapsed_s": evaluation.elapsed_s,
-        "git_commit": git_commit(),
+        "git_commit": commit or git_commit(),
         "versions": package_versions(),
         "figures": figures,
     }

@@ -523,9 +523,10 @@ def plot_seeds(report: Mapping[str, Any], path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
-def write_seeds(report: Mapping[str, Any], out: Path, command: str = "") -> dict[str, Any]:
+def write_seeds(report: Mapping[str, Any], out: Path, command: str = "", commit: str | None = None) -> dict[str, Any]:
     """Write ``seeds.json``, ``seeds.md``, ``seeds.png`` and ``episodes.csv`` into the folder ``out`` (which must
-    exist); the report as written to JSON (without the episodes and the learning curves' arrays)."""
+    exist); the report as written to JSON (without the episodes and the learning curves' arrays). ``commit``: the
+    code's when the episodes started (None reads it now)."""
     from agents.workbench.evaluation import EPISODE_COLUMNS
     from tether_env.provenance import git_commit, package_versions
 
@@ -535,7 +536,7 @@ def write_seeds(report: Mapping[str, Any], out: Path, command: str = "") -> dict
         writer.writeheader()
         writer.writerows(e.row() for e in report["episodes"])
     saved = {key: value for key, value in report.items() if key not in ("episodes", "learning_curves")}
-    saved.update(command=command, git_commit=git_commit(), versions=package_versions())
+    saved.update(command=command, git_commit=commit or git_commit(), versions=package_versions())
     (out / "seeds.json").write_text(json.dumps(saved, indent=1))
     (out / "seeds.md").write_text(seeds_markdown(saved))
     return saved

@@ -1049,6 +1049,7 @@ def write_tolerance(
     stress_episodes: int | None = None,
     elapsed_s: float | None = None,
     stress_rows: Sequence[Mapping[str, Any]] = (),
+    commit: str | None = None,
 ) -> list[str]:
     """Write the files into the folder ``out`` (which must exist); their names.
 
@@ -1057,7 +1058,7 @@ def write_tolerance(
     (:func:`plot_tolerance`), ``tolerance.md`` (every table), ``episodes.csv`` (every episode, with its
     parameter, value and thrust law), ``stress_split.csv`` (when ``stress`` is given), ``stress_episodes.csv``
     (when ``stress_rows`` are: :func:`stress_episode_rows`) and ``run.json`` (the command, the plan, the wall
-    time, the code and package versions).
+    time, the code and package versions; ``commit``, the code's at the study's start, else read now).
     """
     from tether_env.provenance import git_commit, package_versions
 
@@ -1115,7 +1116,7 @@ def write_tolerance(
         "stress_episodes": stress_episodes,
         "tolerance_elapsed_s": result.elapsed_s,
         "elapsed_s": elapsed_s if elapsed_s is not None else result.elapsed_s,
-        "git_commit": git_commit(),
+        "git_commit": commit or git_commit(),
         "versions": package_versions(),
         "files": files,
     }

@@ -86,6 +86,7 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     from agents.workbench.report import write_evaluation
     from agents.workbench.runner import plan_evaluation, run_evaluation
     from agents.workbench.suites import expand_suites
+    from tether_env.provenance import git_commit
 
     agents = split_list("--agents", args.agents)
     check_seed("--seed", args.seed)
@@ -110,8 +111,9 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     prepare_output_folder(args.out, args.overwrite)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     log.info("%d episodes x %d agents on %d workers", len(plan.specs), len(plan.agents), plan.workers)
+    commit = git_commit()  # the code the episodes run, not what the checkout holds when they end
     evaluation = run_evaluation(plan)
-    write_evaluation(evaluation, args.out, command)
+    write_evaluation(evaluation, args.out, command, commit)
     print((args.out / "results.md").read_text())
     log.info("wrote %s in %.0f s", args.out, evaluation.elapsed_s)
     return evaluation.results

@@ -55,7 +55,7 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     check_workers("--workers", args.workers)
     check_at_least("--max-evaluations", args.max_evaluations, 1)
     prepare_output_folder(args.out, args.overwrite)
-    start = time.time()
+    start, commit = time.time(), git_commit()  # the code the episodes run, not the checkout's at the end
     lost, cases, results = study(args.thrust_law, args.seed, args.cases, args.knots, args.max_evaluations, args.workers)
     rows = [
         {"seed": c.seed, **c.options, "initial_altitude_error_km": c.initial_altitude_error_km, **r.summary()}
@@ -90,7 +90,7 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
         "command": command,
         "args": {k: str(v) for k, v in vars(args).items() if not k.startswith("_")},
         "elapsed_s": time.time() - start,
-        "git_commit": git_commit(),
+        "git_commit": commit,
         "versions": package_versions(),
     }
     (args.out / "run.json").write_text(json.dumps(run_info, indent=1))

@@ -68,6 +68,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     """Evaluate the runs, write the files into ``--out`` and print the tables; the report (``seeds.json``)."""
     from agents.workbench.seeds import read_seed_runs, seeds_report, write_seeds
+    from tether_env.provenance import git_commit
 
     check_at_least("--episodes", args.episodes, 1)
     check_seed("--seed", args.seed)
@@ -81,6 +82,7 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     if args.out.resolve() in {run.path.resolve() for run in runs}:
         raise UserError(f"--out {args.out} is one of the run folders: choose another folder")
     prepare_output_folder(args.out, args.overwrite)
+    commit = git_commit()  # the code the episodes run, not what the checkout holds when they end
     report = seeds_report(
         runs,
         suite=args.suite,
@@ -91,7 +93,7 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
         lqr_episodes=args.lqr_episodes,
         progress=not args.no_progress,
     )
-    saved = write_seeds(report, args.out, command)
+    saved = write_seeds(report, args.out, command, commit)
     print((args.out / "seeds.md").read_text())
     print(
         f"wrote {args.out}/seeds.md, seeds.json, seeds.png and episodes.csv in {report['elapsed_s']:.0f} s of episodes"

@@ -82,6 +82,7 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     tables; the rows, steady states and stress split."""
     from agents.workbench import tolerance
     from agents.workbench.suites import suite_episodes
+    from tether_env.provenance import git_commit
 
     agents = split_list("--agents", args.agents)
     parameters = split_list("--parameters", args.parameters)
@@ -99,7 +100,7 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
         raise UserError(f"{err}") from None
     prepare_output_folder(args.out, args.overwrite)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
-    start = time.time()
+    start, commit = time.time(), git_commit()  # the code the episodes run, not the checkout's at the end
     log.info(
         "%d grid points x %d thrust laws x %d episodes x %d agents on %d workers",
         len(plan.cases) // len(plan.thrust_laws),
@@ -125,7 +126,15 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
         stress = tolerance.stress_split(specs, episodes)
         stress_rows = tolerance.stress_episode_rows(specs, episodes)
     tolerance.write_tolerance(
-        result, args.out, command, steady, stress, args.stress_episodes or None, time.time() - start, stress_rows
+        result,
+        args.out,
+        command,
+        steady,
+        stress,
+        args.stress_episodes or None,
+        time.time() - start,
+        stress_rows,
+        commit,
     )
     print((args.out / "tolerance.md").read_text())
     log.info("wrote %s in %.0f s", args.out, time.time() - start)
