@@ -436,6 +436,11 @@ class ExpertConfig:
         The gradient steps of that term after each rollout (>= 1).
     prefill_buffer
         SAC, TQC: put the expert's transitions in the replay buffer before training.
+    env_kwargs
+        AtmoTether-v0 keywords over the training entry's ``env_kwargs`` for the environments the expert and
+        DAgger drive: the distribution the policy is cloned on, when it is not the one it is fine-tuned on. The
+        expert is the LQR designed on that distribution's task (its thrust law, for instance). Empty: the
+        training distribution.
     """
 
     expert_steps: int = 49_152
@@ -453,6 +458,7 @@ class ExpertConfig:
     bc_anneal_steps: int = 1_000_000
     bc_steps_per_rollout: int = 10
     prefill_buffer: bool = False
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         rules: dict[str, Rule] = {
@@ -476,14 +482,18 @@ class ExpertConfig:
             rule(f"{EXPERT_KEY}.{key}", getattr(self, key), "")
 
     @classmethod
-    def from_mapping(cls, value: Any, algorithm: str, residual: bool, normalizes: bool) -> ExpertConfig:
-        """The validated ``expert_init`` mapping of a config for ``algorithm``.
+    def from_mapping(
+        cls, value: Any, algorithm: str, residual: bool, normalizes: bool, env_kwargs: Mapping[str, Any]
+    ) -> ExpertConfig:
+        """The validated ``expert_init`` mapping of a config for ``algorithm`` whose training environments are
+        made with ``env_kwargs``.
 
         Raises
         ------
         ConfigError
             For an unknown key, a bad value, or an option the algorithm or the policy cannot take (cloning a
-            residual policy, a buffer for PPO, freezing statistics that the config does not keep).
+            residual policy, a buffer for PPO, freezing statistics that the config does not keep), or
+            ``env_kwargs`` that make no AtmoTether-v0 environment over the training ones.
         """
         if value is None:
             value = {}
@@ -493,8 +503,15 @@ class ExpertConfig:
         unknown = sorted(set(value) - set(known))
         if unknown:
             raise ConfigError(f"unknown key(s) {unknown} in {EXPERT_KEY}; known: {known}")
+        collect = value.get("env_kwargs", {})
+        if not isinstance(collect, dict):
+            raise ConfigError(f"{EXPERT_KEY}.env_kwargs = {collect!r} must be a mapping of AtmoTether-v0 keywords")
         try:
-            out = cls(**value)
+            AtmoTetherConfig.from_kwargs(**{**env_kwargs, **collect})
+        except (TypeError, ValueError) as err:
+            raise ConfigError(f"{EXPERT_KEY}.env_kwargs: {err}") from None
+        try:
+            out = cls(**{**value, "env_kwargs": MappingProxyType(dict(collect))})
         except TypeError as err:  # a key that is not a string
             raise ConfigError(f"{EXPERT_KEY}: {err}") from None
         cloning = out.behaviour_cloning or out.dagger_rounds > 0 or out.bc_weight > 0
@@ -893,7 +910,7 @@ def parse_config(raw: Any, algorithm: str) -> TrainConfig:
     if EXPERT_KEY in raw:
         normalizes = normalize is not None and bool(normalize.get("norm_obs", True))
         residual = any(path == RESIDUAL for path, _ in wrappers)
-        expert = ExpertConfig.from_mapping(raw[EXPERT_KEY], algorithm, residual, normalizes)
+        expert = ExpertConfig.from_mapping(raw[EXPERT_KEY], algorithm, residual, normalizes, env_kwargs)
     curriculum = CurriculumConfig.from_mapping(raw[CURRICULUM_KEY], env_kwargs) if CURRICULUM_KEY in raw else None
     return TrainConfig(
         algorithm=algorithm,

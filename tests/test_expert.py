@@ -13,10 +13,11 @@ import yaml
 
 from agents.config import ConfigError, parse_config
 from agents.controllers.lqr import LQRAgent
-from agents.workbench import expert
+from agents.workbench import expert, training
 from agents.workbench.settings import TrainSettings
 from agents.workbench.training import build_model, make_env, start_run
 from agents.workbench.training_evaluation import PairedEvaluator, training_episodes
+from tether_env.physics.thrust import ThrustLaw
 
 ENV = {"untrimmed_start_probability": 0.25, "held_thrust_probability": 0.3, "action_rate_limit_per_s": 0.1}
 
@@ -90,6 +91,12 @@ def test_expert_init_section_is_validated() -> None:
         parse_config(raw, "ppo")
     with pytest.raises(ConfigError, match="may add 'expert_init'"):
         parse_config({**_raw(), "extra": {}}, "ppo")
+    with pytest.raises(ConfigError, match=r"expert_init.env_kwargs = \[1\] must be a mapping"):
+        _cfg(env_kwargs=[1])
+    with pytest.raises(ConfigError, match=r"expert_init.env_kwargs: .*unexpected keyword argument .tether_len."):
+        _cfg(env_kwargs={"tether_len": 3})
+    with pytest.raises(ConfigError, match=r"expert_init.env_kwargs: held_thrust_probability = 0\.3 needs thrust_law"):
+        _cfg(env_kwargs={"thrust_law": "held"})  # over the training entry's held_thrust_probability 0.3
 
 
 def test_the_zoo_reads_only_the_environment_entry() -> None:
@@ -133,6 +140,25 @@ def test_dagger_labels_the_learners_states_with_the_lqr(tmp_path: Path) -> None:
     assert len(report["fits"]) == 3
     # the DAgger states are the learner's own, not the expert's: they continue where the expert's rollout stopped
     assert not np.isin(data.observations[1024:, 0], data.observations[:1024, 0]).all()
+
+
+def test_the_expert_clones_on_its_own_distribution_with_the_lqr_designed_for_it(tmp_path: Path) -> None:
+    """expert_init.env_kwargs: a policy fine-tuned with the thrust held is cloned on the mixed distribution, from
+    the LQR designed for the tracking thrust (configs/ppo_held_mixed.yaml)."""
+    raw = _raw(
+        expert_steps=512, bc_epochs=1, env_kwargs={"thrust_law": "bulge_tracking", "held_thrust_probability": 0.3}
+    )
+    raw["AtmoTether-v0"]["env_kwargs"] = {"thrust_law": "held", "action_rate_limit_per_s": 0.1}
+    cfg = parse_config(raw, "ppo")
+    model = _model(cfg)
+    training._initialize(model, cfg, tmp_path, 0, {})
+    data = expert.ExpertDataset.load(tmp_path / expert.DATASET)
+    held = model.get_env().get_attr("task", indices=[0])[0]
+    assert held.thrust_law is ThrustLaw.HELD
+    tracking = make_env(cfg, 1, 0, training=False, env_kwargs=cfg.expert.env_kwargs).get_attr("task", indices=[0])[0]
+    assert tracking.thrust_law is ThrustLaw.BULGE_TRACKING
+    np.testing.assert_array_equal(data.labels, LQRAgent(tracking).command(data.observations).reshape(-1, 1))
+    assert np.abs(data.labels - LQRAgent(held).command(data.observations).reshape(-1, 1)).max() > 0.01
 
 
 def test_frozen_statistics_do_not_move_while_training(tmp_path: Path) -> None:

@@ -32,7 +32,7 @@ import shutil
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -63,14 +63,22 @@ EVAL_ENVS = 4  # the hyperparameter study's objective (agents.workbench.tuning) 
 TRAINING_THREADS = 1
 
 
-def make_env(cfg: TrainConfig, n_envs: int, seed: int, training: bool, normalize: bool = True) -> VecEnv:
+def make_env(
+    cfg: TrainConfig,
+    n_envs: int,
+    seed: int,
+    training: bool,
+    normalize: bool = True,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> VecEnv:
     """The batched VecEnv with VecMonitor, the reward shaping if the config asks, and (if ``normalize``)
     a fresh VecNormalize if the config asks; seeded with ``seed``.
 
     :param training: False for an evaluation env: no shaping term (the wrapper stays, with weight 0, since
         SB3 syncs the statistics by walking both wrapper chains side by side) and no reward normalisation.
+    :param env_kwargs: keywords over the config's ``env_kwargs`` (the expert's cloning distribution).
     """
-    venv: VecEnv = VecMonitor(AtmoTetherSB3VecEnv(n_envs, **cfg.env_kwargs))
+    venv: VecEnv = VecMonitor(AtmoTetherSB3VecEnv(n_envs, **{**cfg.env_kwargs, **(env_kwargs or {})}))
     for path, kwargs in cfg.wrappers:  # in the config's order, below VecNormalize, as the zoo does
         if path == SHAPING and not training:
             kwargs = {**kwargs, "altitude": 0.0, "plate": 0.0}
@@ -334,7 +342,8 @@ def _initialize(model: Any, cfg: TrainConfig, run: Path, seed: int, info: dict[s
     ``info``; nothing without one."""
     if cfg.expert is None:
         return
-    collect = make_env(cfg, cfg.n_envs, seed + expert.EXPERT_SEED_OFFSET, training=True, normalize=False)
+    offset = seed + expert.EXPERT_SEED_OFFSET
+    collect = make_env(cfg, cfg.n_envs, offset, training=True, normalize=False, env_kwargs=cfg.expert.env_kwargs)
     info["expert_init"] = expert.initialize(model, cfg, collect, seed, run)
     runs.write_info(run, info)
 
