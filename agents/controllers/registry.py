@@ -161,6 +161,12 @@ AGENT_SPECS: MappingProxyType[str, AgentSpec] = MappingProxyType(
                 algorithm="ppo",
             ),
             AgentSpec(
+                "ppo_held_mixed",
+                AgentKind.LEARNED,
+                "PPO cloned as ppo is, then fine-tuned on held-thrust orbits (configs/ppo_held_mixed.yaml)",
+                algorithm="ppo",
+            ),
+            AgentSpec(
                 "ppo_stress",
                 AgentKind.LEARNED,
                 "PPO cloned from the LQR, then fine-tuned on the stress plant (configs/ppo_stress.yaml)",
