@@ -422,6 +422,11 @@ class ExpertConfig:
         The policy's log standard deviation after cloning (exploration that keeps the expert's behaviour):
         PPO's is set to it, SAC's and TQC's state-dependent one is cloned towards it; None leaves the policy's
         own.
+    log_std_final, log_std_anneal_steps
+        PPO: a decaying exploration noise instead of a learned one. The policy's log standard deviation is
+        held on a schedule, not learned: it falls linearly from ``log_std`` at step 0 to ``log_std_final``
+        (-20 to 2) over ``log_std_anneal_steps`` (>= 1) environment steps, then stays. None: the log standard
+        deviation is a trained parameter, as in SB3.
     freeze_normalization
         Fit the observation statistics on the expert's states and never update them while training, so that
         a fitted policy keeps its gains (VecNormalize's running statistics drift as the policy changes).
@@ -452,6 +457,8 @@ class ExpertConfig:
     dagger_rounds: int = 0
     dagger_steps: int = 16_384
     log_std: float | None = None
+    log_std_final: float | None = None
+    log_std_anneal_steps: int = 1_000_000
     freeze_normalization: bool = True
     critic_warmup_steps: int = 0
     bc_weight: float = 0.0
@@ -471,6 +478,8 @@ class ExpertConfig:
             "dagger_rounds": _integer(0),
             "dagger_steps": _integer(1),
             "log_std": _number(-20.0, 2.0, optional=True),
+            "log_std_final": _number(-20.0, 2.0, optional=True),
+            "log_std_anneal_steps": _integer(1),
             "freeze_normalization": _boolean,
             "critic_warmup_steps": _integer(0),
             "bc_weight": _number(0.0),
@@ -524,6 +533,16 @@ class ExpertConfig:
         if (out.dagger_rounds > 0 or out.bc_weight > 0) and not out.behaviour_cloning:
             raise ConfigError(
                 f"{EXPERT_KEY}: dagger_rounds and bc_weight refine a cloned policy: set behaviour_cloning: true"
+            )
+        if out.log_std_final is not None and algorithm != "ppo":
+            raise ConfigError(
+                f"{EXPERT_KEY}.log_std_final = {out.log_std_final}: only ppo has a state-independent log standard "
+                f"deviation to schedule, not {algorithm!r}"
+            )
+        if out.log_std_final is not None and out.log_std is None:
+            raise ConfigError(
+                f"{EXPERT_KEY}.log_std_final = {out.log_std_final} ends a schedule that starts at "
+                f"{EXPERT_KEY}.log_std: set log_std too"
             )
         if out.prefill_buffer and algorithm in _ON_POLICY:
             raise ConfigError(f"{EXPERT_KEY}.prefill_buffer = true: {algorithm} has no replay buffer")

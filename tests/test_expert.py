@@ -91,6 +91,12 @@ def test_expert_init_section_is_validated() -> None:
         parse_config(raw, "ppo")
     with pytest.raises(ConfigError, match="may add 'expert_init'"):
         parse_config({**_raw(), "extra": {}}, "ppo")
+    with pytest.raises(ConfigError, match=r"expert_init.log_std_final = -4.0 ends a schedule .* set log_std too"):
+        _cfg(log_std_final=-4.0)
+    with pytest.raises(ConfigError, match=r"expert_init.log_std_final = -4.0: only ppo .* not 'sac'"):
+        _cfg("sac", log_std=-2.0, log_std_final=-4.0)
+    with pytest.raises(ConfigError, match=r"expert_init.log_std_anneal_steps = 0"):
+        _cfg(log_std=-2.0, log_std_final=-4.0, log_std_anneal_steps=0)
     with pytest.raises(ConfigError, match=r"expert_init.env_kwargs = \[1\] must be a mapping"):
         _cfg(env_kwargs=[1])
     with pytest.raises(ConfigError, match=r"expert_init.env_kwargs: .*unexpected keyword argument .tether_len."):
@@ -216,6 +222,29 @@ def test_warmup_updates_only_the_critic(algorithm: str) -> None:
     assert all(p.requires_grad for p in actor)  # trainable again once learn returns
     model.learn(512, callback=expert.CriticWarmup(0), reset_num_timesteps=False)  # warm-up over: the actor learns
     assert _changed(a0, actor)
+
+
+def test_exploration_schedule_holds_the_log_std_on_its_line_and_the_mean_still_learns() -> None:
+    """PPO's updates do not move a scheduled log std (it would drift without the schedule, as the control run
+    shows), each rollout starts at the schedule's value, and the rest of the actor trains. The cloning term still
+    runs beside it (it stops only while the whole actor is held)."""
+    cfg = _cfg(log_std=-2.0, log_std_final=-4.0, log_std_anneal_steps=1024)
+    [schedule] = expert.callbacks(cfg, Path("unused"), 0)
+    assert isinstance(schedule, expert.ExplorationSchedule)
+    assert [schedule.value(t) for t in (0, 512, 1024, 4096)] == [-2.0, -3.0, -4.0, -4.0]
+    drift = {}
+    for scheduled in (False, True):
+        model = _model(cfg)
+        expert.set_log_std(model, -2.0)
+        mean = [p for p in expert.actor_parameters(model) if p is not model.policy.log_std]
+        before = _snapshot(mean)
+        model.learn(1024, callback=schedule if scheduled else None)  # two rollouts of 4 x 128
+        drift[scheduled] = float(model.policy.log_std.detach().max())
+        assert _changed(before, mean)
+        assert model.policy.log_std.requires_grad  # trainable again once learn returns
+    # Set to -3.0 before the second rollout; PPO's update after it leaves it there.
+    assert drift[True] == pytest.approx(-3.0)
+    assert drift[False] != pytest.approx(-2.0) and drift[False] != pytest.approx(-3.0)
 
 
 @pytest.mark.parametrize("algorithm", ["ppo", "sac"])

@@ -47,6 +47,7 @@ SHIPPED = {
     "ppo_held": "ppo",
     "ppo_held_mixed": "ppo",
     "ppo_held_mixed_explore": "ppo",
+    "ppo_held_mixed_decay": "ppo",
     "ppo_light": "ppo",
     "ppo_residual": "ppo",
     "ppo_scratch": "ppo",
@@ -153,7 +154,10 @@ FINE_TUNING_CHANGES = {
 }
 
 
-@pytest.mark.parametrize("name", ["ppo_held", "ppo_stress", "ppo_held_mixed", "ppo_held_mixed_explore"])
+FINE_TUNING_CONFIGS = ["ppo_held", "ppo_stress", "ppo_held_mixed", "ppo_held_mixed_explore", "ppo_held_mixed_decay"]
+
+
+@pytest.mark.parametrize("name", FINE_TUNING_CONFIGS)
 def test_each_fine_tuning_config_is_the_ppo_recipe_with_a_longer_horizon(name):
     base, variant = load_config("configs/ppo.yaml"), load_config(f"configs/{name}.yaml")
     expert = {key: value for key, value in vars(variant.expert).items() if value != getattr(base.expert, key)}
@@ -161,8 +165,10 @@ def test_each_fine_tuning_config_is_the_ppo_recipe_with_a_longer_horizon(name):
         cloned_on = {**variant.env_kwargs, **expert.pop("env_kwargs")}
         assert cloned_on == {**base.env_kwargs, "thrust_law": "bulge_tracking"}
         assert variant.env_kwargs == load_config("configs/ppo_held.yaml").env_kwargs
-    if name == "ppo_held_mixed_explore":  # and explores more: sigma 0.1 in lambda after cloning, not 0.018
+    if name in ("ppo_held_mixed_explore", "ppo_held_mixed_decay"):  # explores more: sigma 0.1 after cloning
         assert expert.pop("log_std") == -2.3
+    if name == "ppo_held_mixed_decay":  # ... falling to 0.018 (log_std -4) at 4M steps, not learned
+        assert (expert.pop("log_std_final"), expert.pop("log_std_anneal_steps")) == (-4.0, 4_000_000)
     hyperparams = {key: value for key, value in variant.hyperparams.items() if value != base.hyperparams.get(key)}
     assert {"expert": expert, "hyperparams": hyperparams} == FINE_TUNING_CHANGES
     assert set(variant.hyperparams) == set(base.hyperparams) and variant.policy_kwargs == base.policy_kwargs

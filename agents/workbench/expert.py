@@ -385,6 +385,39 @@ class CriticWarmup(BaseCallback):
         return True
 
 
+class ExplorationSchedule(BaseCallback):
+    """PPO's log standard deviation held on a schedule instead of learned: ``start`` at step 0, falling linearly
+    to ``final`` at ``anneal_steps`` environment steps, then ``final``. Set before each rollout, so that a
+    rollout's log-probabilities and the update that follows it see one value; the parameter gets no gradient.
+    Runs after :class:`CriticWarmup`, which makes the whole actor trainable again when the warm-up ends."""
+
+    def __init__(self, start: float, final: float, anneal_steps: int) -> None:
+        super().__init__()
+        self.start, self.final, self.anneal_steps = float(start), float(final), int(anneal_steps)
+
+    def value(self, timesteps: int) -> float:
+        """The log standard deviation at ``timesteps`` environment steps."""
+        done = min(1.0, timesteps / self.anneal_steps)
+        return self.start + (self.final - self.start) * done
+
+    def _hold(self) -> None:
+        self.model.policy.log_std.requires_grad_(False)
+        set_log_std(self.model, self.value(self.model.num_timesteps))
+
+    def _on_training_start(self) -> None:
+        self._hold()
+
+    def _on_rollout_start(self) -> None:
+        self._hold()
+        self.logger.record("expert/log_std", self.value(self.model.num_timesteps))
+
+    def _on_training_end(self) -> None:
+        self.model.policy.log_std.requires_grad_(True)  # a saved model is a normal one
+
+    def _on_step(self) -> bool:
+        return True
+
+
 class CloningTerm(BaseCallback):
     """After each policy update, ``steps`` Adam steps of :func:`cloning_loss` on the expert dataset, with the step
     ``learning_rate * w`` and ``w`` falling linearly from ``weight`` to 0 over ``anneal_steps`` environment steps:
@@ -419,7 +452,8 @@ class CloningTerm(BaseCallback):
         w = self.current_weight()
         if self.model.num_timesteps == 0 or w <= 0 or self.optimizer is None:
             return
-        if not all(p.requires_grad for p in actor_parameters(self.model)):  # the critic warm-up holds the actor
+        # The critic warm-up holds the whole actor; an exploration schedule holds only PPO's log std.
+        if not any(p.requires_grad for p in actor_parameters(self.model)):
             return
         for group in self.optimizer.param_groups:
             group["lr"] = self.learning_rate * w
@@ -437,13 +471,17 @@ class CloningTerm(BaseCallback):
 
 
 def callbacks(cfg: TrainConfig, run: Path, seed: int) -> list[BaseCallback]:
-    """The training callbacks of ``cfg.expert`` (critic warm-up, cloning term): none if it has none."""
+    """The training callbacks of ``cfg.expert`` (critic warm-up, exploration schedule, cloning term): none if
+    it has none."""
     expert = cfg.expert
     if expert is None:
         return []
     out: list[BaseCallback] = []
     if expert.critic_warmup_steps > 0:
         out.append(CriticWarmup(expert.critic_warmup_steps))
+    if expert.log_std_final is not None:
+        assert expert.log_std is not None  # ExpertConfig.from_mapping refuses one without the other
+        out.append(ExplorationSchedule(expert.log_std, expert.log_std_final, expert.log_std_anneal_steps))
     if expert.bc_weight > 0:
         data = ExpertDataset.load(run / DATASET)
         out.append(
