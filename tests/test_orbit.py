@@ -186,3 +186,22 @@ def test_feasibility_search_never_does_worse_than_the_reference():
     assert result.objectives[0] == pytest.approx(objective(result.reference, steps, 40.0))
     summary = result.summary()
     assert summary["optimised_end_s"] == pytest.approx(60.0) and summary["evaluations"] == result.evaluations
+
+
+def test_lqr_held_holds_held_thrust_orbits_that_the_reference_loses():
+    """``lqr_held`` is the reference design with one weight changed, the tether angle's (300 -> 1000): on two
+    held-thrust suite episodes that the reference loses to a slack tether (5 at 2,382 s, 8 at 1,940 s;
+    docs/orbit.md) it keeps the tether taut and settles, where the reference does not."""
+    from agents.controllers.lqr import DEFAULT_Q_SLOW, HELD_THRUST_Q_SLOW
+    from agents.controllers.registry import AGENT_SPECS, AgentKind
+    from agents.workbench.runner import build_agent, run_labelled
+
+    changed = [i for i, (a, b) in enumerate(zip(DEFAULT_Q_SLOW, HELD_THRUST_Q_SLOW, strict=True)) if a != b]
+    assert changed == [1] and HELD_THRUST_Q_SLOW[1] > DEFAULT_Q_SLOW[1]
+    assert AGENT_SPECS["lqr_held"].kind is AgentKind.DESIGNED and not AGENT_SPECS["lqr_held"].shippable
+    specs = [s for s in suite_episodes("orbit_held", 0) if s.index in (5, 8)]
+    kwargs = dict(specs[0].env_kwargs)
+    reference = run_labelled(build_agent("lqr", kwargs), "lqr", specs)
+    held = run_labelled(build_agent("lqr_held", kwargs), "lqr_held", specs)
+    assert [(r.success, r.termination) for r in reference] == [(False, "slack_tether")] * 2
+    assert [r.success for r in held] == [True, True]

@@ -44,6 +44,14 @@ from tether_env.physics.params import check_range
 #: theta_t's 0.1 raised to 300 (see the module docstring).
 DEFAULT_Q_SLOW = (PAPER_Q[SLOW_STATES[0]], 300.0, *(PAPER_Q[i] for i in SLOW_STATES[2:]))
 
+#: The tether angle's weight for the held thrust (the ``lqr_held`` agent): with the thrust held, the energy
+#: lost on the dense side of the orbit swings the tether further, and a stiffer tether-swing loop keeps it
+#: taut. Chosen on a draw of the held-thrust orbit apart from the suite's (``suite_episodes("orbit_held", 1)``,
+#: docs/orbit.md): the largest success among the weights whose mean return was not below 300's. Where the
+#: thrust tracks the bulge it costs return (docs/orbit.md), so the reference keeps 300.
+HELD_THRUST_THETA_T_WEIGHT = 1000.0
+HELD_THRUST_Q_SLOW = (DEFAULT_Q_SLOW[0], HELD_THRUST_THETA_T_WEIGHT, *DEFAULT_Q_SLOW[2:])
+
 
 class LQRAgent:
     """LQR reference agent with the Stable-Baselines3 predictor interface.

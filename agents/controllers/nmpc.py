@@ -66,7 +66,7 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from agents.controllers.base import task_of
-from agents.controllers.lqr import DEFAULT_Q_SLOW, LQRAgent
+from agents.controllers.lqr import DEFAULT_Q_SLOW, HELD_THRUST_THETA_T_WEIGHT, LQRAgent
 from tether_env.analysis.disturbance import bulge_regulator
 from tether_env.analysis.linearize import linearize
 from tether_env.analysis.lqr import PAPER_Q, PAPER_R, zoh
@@ -94,6 +94,13 @@ DEFAULT_Q = (
     DEFAULT_Q_SLOW[3],
     DEFAULT_Q_SLOW[4],
     PAPER_Q[6],
+)
+#: The ``nmpc_held`` agent's weights: :data:`DEFAULT_Q` with the tether angle's weight to the altitude's in the
+#: ratio of the ``lqr_held`` design (1000 to 1e8; the NMPC's altitude weight is 10 times the LQR's, so 1e4).
+HELD_THRUST_Q = (
+    DEFAULT_Q[0],
+    HELD_THRUST_THETA_T_WEIGHT * DEFAULT_Q[0] / DEFAULT_Q_SLOW[0],
+    *DEFAULT_Q[2:],
 )
 #: Default move blocking: the intervals each free lambda value holds (20 intervals of 0.5 s, 12 values).
 DEFAULT_BLOCKS = (1, 1, 1, 1, 1, 1, 1, 1, 2, 2, 4, 4)

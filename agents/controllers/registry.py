@@ -116,6 +116,12 @@ def _lqr(env: gym.Env) -> Agent:
     return LQRAgent(env)
 
 
+def _lqr_held(env: gym.Env) -> Agent:
+    from agents.controllers.lqr import HELD_THRUST_Q_SLOW, LQRAgent
+
+    return LQRAgent(env, Q_slow=HELD_THRUST_Q_SLOW)
+
+
 def _lqr_adaptive(env: gym.Env) -> Agent:
     from agents.controllers.adaptive import LQRAdaptiveAgent
 
@@ -126,6 +132,12 @@ def _nmpc(env: gym.Env) -> Agent:
     from agents.controllers.nmpc import NMPCAgent
 
     return NMPCAgent(env)
+
+
+def _nmpc_held(env: gym.Env) -> Agent:
+    from agents.controllers.nmpc import HELD_THRUST_Q, NMPCAgent
+
+    return NMPCAgent(env, Q=HELD_THRUST_Q)
 
 
 def _trim(env: gym.Env) -> Agent:
@@ -141,12 +153,24 @@ AGENT_SPECS: MappingProxyType[str, AgentSpec] = MappingProxyType(
             AgentSpec("lqr", AgentKind.REFERENCE, "the LQR built from the environment's linearisation", _lqr),
             AgentSpec("trim", AgentKind.BASELINE, "lambda held at the equilibrium's lambda_eq", _trim),
             AgentSpec(
+                "lqr_held",
+                AgentKind.DESIGNED,
+                "the LQR with the tether angle weighted for the held thrust (1000, not 300)",
+                _lqr_held,
+            ),
+            AgentSpec(
                 "lqr_adaptive",
                 AgentKind.DESIGNED,
                 "the LQR with the density scale estimated online and its trim following it",
                 _lqr_adaptive,
             ),
             AgentSpec("nmpc", AgentKind.PLANNER, "nonlinear MPC on the CasADi model (needs casadi)", _nmpc),
+            AgentSpec(
+                "nmpc_held",
+                AgentKind.PLANNER,
+                "the nonlinear MPC with lqr_held's tether-angle weighting (needs casadi)",
+                _nmpc_held,
+            ),
             AgentSpec("ppo", AgentKind.LEARNED, "PPO policy cloned from the LQR (configs/ppo.yaml)", algorithm="ppo"),
             AgentSpec(
                 "ppo_scratch",

@@ -549,8 +549,9 @@ def _search(job: tuple[list[EpisodeSpec], SearchSettings]) -> list[OracleResult]
 
     out = []
     for found in plan_search.search_plans(specs, settings, report):
-        episode = plan_search.replay(found)  # recorded: its series are there
-        series = episode.series or {}
+        episode = plan_search.replay(found)
+        series = episode.series
+        assert series is not None, "plan_search.replay records the episode's series"
         lam = np.asarray(series["lambda"], dtype=float)
         dh = np.asarray(series["altitude_error_km"][1:], dtype=float)
         details = {
@@ -761,7 +762,9 @@ def plot_oracle(result: OracleStudy, path: str, max_columns: int = 13) -> None:
         finally:
             env.close()
         for e, style, label in ((lqr_run, "C3", "LQR"), (orc, "C0", "oracle")):
-            s = e.series or {}
+            s = e.series
+            if s is None:
+                raise ValueError(f"episode {k}: the {label}'s run holds no recorded series to plot")
             hours = np.asarray(s["time_s"]) / 3600.0
             axes[0, col].plot(hours, s["altitude_error_km"], style, lw=0.9, label=label)
             axes[1, col].plot(hours, s["lambda"], style, lw=0.7)
