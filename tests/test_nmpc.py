@@ -39,8 +39,20 @@ def _equilibrium_obs(lam: float) -> np.ndarray:
 
 
 def test_registered_as_a_planner_not_shippable():
-    spec = AGENT_SPECS["nmpc"]
-    assert spec.kind is AgentKind.PLANNER and not spec.shippable
+    for name in ("nmpc", "nmpc_held"):
+        spec = AGENT_SPECS[name]
+        assert spec.kind is AgentKind.PLANNER and not spec.shippable
+
+
+def test_nmpc_held_weights_the_tether_angle_as_lqr_held_does():
+    """The NMPC's altitude weight is 10 times the LQR's, so the held-thrust variant keeps lqr_held's ratio of
+    the tether angle's weight to the altitude's, and changes nothing else."""
+    from agents.controllers.lqr import HELD_THRUST_Q_SLOW
+    from agents.controllers.nmpc import DEFAULT_Q, HELD_THRUST_Q
+
+    assert HELD_THRUST_Q[1] / HELD_THRUST_Q[0] == pytest.approx(HELD_THRUST_Q_SLOW[1] / HELD_THRUST_Q_SLOW[0])
+    assert HELD_THRUST_Q[0] == DEFAULT_Q[0] and HELD_THRUST_Q[2:] == DEFAULT_Q[2:]
+    assert HELD_THRUST_Q[1] > DEFAULT_Q[1]
 
 
 def test_builds_from_an_env(agent: NMPCAgent):
@@ -173,3 +185,19 @@ def test_bad_arguments_raise_value_error_naming_them(env: gym.Env, kwargs, messa
 def test_needs_an_atmotether_env():
     with pytest.raises(ValueError, match="NMPCAgent needs an AtmoTether-v0 environment"):
         NMPCAgent(gym.make("CartPole-v1"), jit=False)
+
+
+@pytest.mark.slow
+def test_nmpc_held_holds_a_held_thrust_orbit_that_the_nmpc_loses():
+    """Episode 5 of the held-thrust suite (a start 7.5 km below): the NMPC loses the tether at 1,874 s
+    (docs/orbit.md); with lqr_held's tether-angle weighting it holds the whole orbit. Compiled (jit "auto"):
+    about two minutes."""
+    from agents.workbench.runner import build_agent, run_labelled
+    from agents.workbench.suites import suite_episodes
+
+    specs = [s for s in suite_episodes("orbit_held", 0) if s.index == 5]
+    kwargs = dict(specs[0].env_kwargs)
+    [plain] = run_labelled(build_agent("nmpc", kwargs), "nmpc", specs)
+    [held] = run_labelled(build_agent("nmpc_held", kwargs), "nmpc_held", specs)
+    assert (plain.success, plain.termination) == (False, "slack_tether")
+    assert held.success
