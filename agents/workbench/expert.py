@@ -400,16 +400,11 @@ class ExplorationSchedule(BaseCallback):
         done = min(1.0, timesteps / self.anneal_steps)
         return self.start + (self.final - self.start) * done
 
-    def _hold(self) -> None:
+    def _on_rollout_start(self) -> None:  # SB3 calls it before the first rollout too
+        value = self.value(self.model.num_timesteps)
         self.model.policy.log_std.requires_grad_(False)
-        set_log_std(self.model, self.value(self.model.num_timesteps))
-
-    def _on_training_start(self) -> None:
-        self._hold()
-
-    def _on_rollout_start(self) -> None:
-        self._hold()
-        self.logger.record("expert/log_std", self.value(self.model.num_timesteps))
+        set_log_std(self.model, value)
+        self.logger.record("expert/log_std", value)
 
     def _on_training_end(self) -> None:
         self.model.policy.log_std.requires_grad_(True)  # a saved model is a normal one
