@@ -393,6 +393,9 @@ _NORMALIZE_RULES = MappingProxyType(
 #: environment id's entry and ignores this one, so a config with it still trains unchanged with the zoo (without
 #: the expert initialisation).
 EXPERT_KEY = "expert_init"
+#: The registered agents a config can clone (``expert_init.expert``): the LQR designs, whose command is a
+#: function of the observation alone and so labels any batch of states (``lqr_adaptive`` keeps an estimate).
+EXPERT_AGENTS = ("lqr", "lqr_held")
 
 
 @dataclass(frozen=True)
@@ -404,6 +407,9 @@ class ExpertConfig:
 
     Parameters
     ----------
+    expert
+        The registered agent that is cloned, one of :data:`EXPERT_AGENTS`: the reference ``lqr``, or
+        ``lqr_held`` (the LQR weighted for the held thrust). A residual policy's base is always ``lqr``.
     expert_steps
         Environment steps of the LQR, with command noise, on the training distribution: the states that fit
         the observation statistics and the first behaviour-cloning dataset (>= 1).
@@ -448,6 +454,7 @@ class ExpertConfig:
         training distribution.
     """
 
+    expert: str = "lqr"
     expert_steps: int = 49_152
     command_noise: float = 0.05
     behaviour_cloning: bool = True
@@ -468,6 +475,8 @@ class ExpertConfig:
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if self.expert not in EXPERT_AGENTS:
+            raise ConfigError(f"{EXPERT_KEY}.expert = {self.expert!r} must be one of {EXPERT_AGENTS}")
         rules: dict[str, Rule] = {
             "expert_steps": _integer(1),
             "command_noise": _number(0.0, 1.0),
@@ -529,6 +538,11 @@ class ExpertConfig:
                 f"{EXPERT_KEY}: behaviour_cloning, dagger_rounds and bc_weight clone the LQR into a pure policy; "
                 "a residual policy starts as the LQR already (set behaviour_cloning: false, dagger_rounds: 0, "
                 "bc_weight: 0)"
+            )
+        if residual and out.expert != "lqr":
+            raise ConfigError(
+                f"{EXPERT_KEY}.expert = {out.expert!r}: a residual policy corrects the reference lqr at run time, "
+                "so its expert is lqr"
             )
         if (out.dagger_rounds > 0 or out.bc_weight > 0) and not out.behaviour_cloning:
             raise ConfigError(

@@ -9,6 +9,9 @@ from scripts import benchmark
 from tests.helpers import cli_error
 from tether_env.benchmark import benchmark_table, off_policy_rate
 
+# One test process runs the whole module (pytest-xdist): the quick benchmark's report, built once.
+pytestmark = pytest.mark.xdist_group("benchmark")
+
 KEYS = (
     "cartpole_steps_per_s",
     "single_env_steps_per_s",

@@ -12,7 +12,7 @@ import torch
 import yaml
 
 from agents.config import ConfigError, parse_config
-from agents.controllers.lqr import LQRAgent
+from agents.controllers.lqr import HELD_THRUST_Q_SLOW, LQRAgent
 from agents.workbench import expert, training
 from agents.workbench.settings import TrainSettings
 from agents.workbench.training import build_model, make_env, start_run
@@ -97,6 +97,12 @@ def test_expert_init_section_is_validated() -> None:
         _cfg("sac", log_std=-2.0, log_std_final=-4.0)
     with pytest.raises(ConfigError, match=r"expert_init.log_std_anneal_steps = 0"):
         _cfg(log_std=-2.0, log_std_final=-4.0, log_std_anneal_steps=0)
+    with pytest.raises(ConfigError, match=r"expert_init.expert = 'lqr_adaptive' must be one of \('lqr', 'lqr_held'\)"):
+        _cfg(expert="lqr_adaptive")
+    raw = _raw(behaviour_cloning=False, expert="lqr_held")
+    raw["AtmoTether-v0"]["vec_env_wrapper"] = [{"agents.controllers.residual.ResidualLQR": {"scale": 0.2}}]
+    with pytest.raises(ConfigError, match=r"expert_init.expert = 'lqr_held': a residual policy corrects"):
+        parse_config(raw, "ppo")
     with pytest.raises(ConfigError, match=r"expert_init.env_kwargs = \[1\] must be a mapping"):
         _cfg(env_kwargs=[1])
     with pytest.raises(ConfigError, match=r"expert_init.env_kwargs: .*unexpected keyword argument .tether_len."):
@@ -146,6 +152,20 @@ def test_dagger_labels_the_learners_states_with_the_lqr(tmp_path: Path) -> None:
     assert len(report["fits"]) == 3
     # the DAgger states are the learner's own, not the expert's: they continue where the expert's rollout stopped
     assert not np.isin(data.observations[1024:, 0], data.observations[:1024, 0]).all()
+
+
+def test_the_expert_option_clones_the_named_lqr_design(tmp_path: Path) -> None:
+    """expert_init.expert = lqr_held: the labels are lqr_held's commands (the registry's design), which differ
+    from the reference's on the same states."""
+    cfg = _cfg(expert_steps=512, bc_epochs=1, expert="lqr_held")
+    model = _model(cfg)
+    env = _collect_env(cfg)
+    expert.initialize(model, cfg, env, 0, tmp_path)
+    data = expert.ExpertDataset.load(tmp_path / expert.DATASET)
+    task = env.get_attr("task", indices=[0])[0]
+    held = LQRAgent(task, Q_slow=HELD_THRUST_Q_SLOW)
+    np.testing.assert_array_equal(data.labels, held.command(data.observations).reshape(-1, 1))
+    assert np.abs(data.labels - LQRAgent(task).command(data.observations).reshape(-1, 1)).max() > 0.01
 
 
 def test_the_expert_clones_on_its_own_distribution_with_the_lqr_designed_for_it(tmp_path: Path) -> None:
@@ -226,8 +246,7 @@ def test_warmup_updates_only_the_critic(algorithm: str) -> None:
 
 def test_exploration_schedule_holds_the_log_std_on_its_line_and_the_mean_still_learns() -> None:
     """PPO's updates do not move a scheduled log std (it would drift without the schedule, as the control run
-    shows), each rollout starts at the schedule's value, and the rest of the actor trains. The cloning term still
-    runs beside it (it stops only while the whole actor is held)."""
+    shows), each rollout starts at the schedule's value, and the rest of the actor trains."""
     cfg = _cfg(log_std=-2.0, log_std_final=-4.0, log_std_anneal_steps=1024)
     [schedule] = expert.callbacks(cfg, Path("unused"), 0)
     assert isinstance(schedule, expert.ExplorationSchedule)
@@ -268,6 +287,21 @@ def test_cloning_term_pulls_towards_the_expert_and_fades(tmp_path: Path, held_ou
     assert term.current_weight() == pytest.approx(1.0 - model.num_timesteps / 4096)
     model.learn(4096, callback=term, reset_num_timesteps=False)
     assert term.current_weight() == 0.0
+
+
+def test_cloning_term_waits_for_the_critic_warmup(held_out) -> None:
+    """While the warm-up holds the actor the term takes no step (the actor stays as it was); once the warm-up
+    is over, the same term moves it."""
+    obs, labels = held_out
+    model = _model(_cfg("ppo"))
+    expert.freeze_observation_statistics(model.get_vec_normalize_env(), obs)
+    actor = expert.actor_parameters(model)
+    before = _snapshot(actor)
+    for until, moves in ((10**6, False), (0, True)):
+        warmup = expert.CriticWarmup(until)
+        term = expert.CloningTerm(expert.ExpertDataset(obs, labels), 1.0, 10**6, 50, 256, 1e-3, seed=0, warmup=warmup)
+        model.learn(1024, callback=[warmup, term], reset_num_timesteps=False)
+        assert _changed(before, actor) is moves
 
 
 def test_sac_buffer_is_prefilled_with_expert_transitions(tmp_path: Path) -> None:

@@ -33,6 +33,9 @@ from tether_env.envs.atmotether import AtmoTetherConfig, AtmoTetherTask
 from tether_env.envs.observation import OBSERVATION_SCALE, STATE_BOUND
 from tether_env.physics.state import LAMBDA, N_STATE, R
 
+# One test process runs the whole module (pytest-xdist): the oracle's solved episode, built once.
+pytestmark = pytest.mark.xdist_group("oracle")
+
 SHORT = {"thrust_law": "held", "episode_duration_s": 40.0}
 
 

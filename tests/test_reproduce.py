@@ -8,6 +8,9 @@ import pytest
 from agents.errors import UserError
 from scripts import reproduce_paper
 
+# One test process runs the whole module (pytest-xdist): the reproduction's output, built once (about 2 minutes).
+pytestmark = pytest.mark.xdist_group("reproduce")
+
 ROW_KEYS = {
     "tether_length_km",
     "lambda",

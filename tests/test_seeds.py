@@ -20,6 +20,9 @@ from scripts import seeds as seeds_script
 from scripts import ship
 from tests.helpers import cli_error, record_commit_order
 
+# One test process runs the whole module (pytest-xdist): the tiny training runs, trained once.
+pytestmark = pytest.mark.xdist_group("seeds")
+
 ENV = "AtmoTether-v0"
 
 

@@ -41,6 +41,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from agents.config import TrainConfig
 from agents.controllers.lqr import LQRAgent
+from agents.controllers.registry import agent_spec
 from agents.controllers.sb3 import model_inputs
 from agents.files import atomic_write
 
@@ -314,7 +315,8 @@ def initialize(model: Any, cfg: TrainConfig, collect_env: VecEnv, seed: int, run
     torch.manual_seed(seed)
     rng = np.random.default_rng([seed, EXPERT_SEED_OFFSET])
     start = time.perf_counter()
-    lqr = LQRAgent(collect_env.get_attr("task", indices=[0])[0])
+    lqr = agent_spec(expert.expert).build(collect_env.get_attr("task", indices=[0])[0])
+    assert isinstance(lqr, LQRAgent)  # ExpertConfig allows only the LQR designs
     policy = ExpertPolicy(lqr, expert.command_noise, rng, cfg.residual_scale)
     buffer = getattr(model, "replay_buffer", None) if expert.prefill_buffer else None
     on_step = buffer.add if buffer is not None else None  # the replay buffer's own signature
@@ -416,7 +418,8 @@ class ExplorationSchedule(BaseCallback):
 class CloningTerm(BaseCallback):
     """After each policy update, ``steps`` Adam steps of :func:`cloning_loss` on the expert dataset, with the step
     ``learning_rate * w`` and ``w`` falling linearly from ``weight`` to 0 over ``anneal_steps`` environment steps:
-    a behaviour-cloning term towards the expert that fades as the policy improves on it."""
+    a behaviour-cloning term towards the expert that fades as the policy improves on it. It pauses while
+    ``warmup`` (the run's critic warm-up, if any) holds the actor."""
 
     def __init__(
         self,
@@ -427,8 +430,10 @@ class CloningTerm(BaseCallback):
         batch_size: int,
         learning_rate: float,
         seed: int,
+        warmup: CriticWarmup | None = None,
     ) -> None:
         super().__init__()
+        self.warmup = warmup
         self.data, self.weight, self.anneal_steps = data, float(weight), int(anneal_steps)
         self.steps, self.batch_size, self.learning_rate = int(steps), int(batch_size), float(learning_rate)
         self.rng = np.random.default_rng([seed, EXPERT_SEED_OFFSET, 1])
@@ -447,8 +452,7 @@ class CloningTerm(BaseCallback):
         w = self.current_weight()
         if self.model.num_timesteps == 0 or w <= 0 or self.optimizer is None:
             return
-        # The critic warm-up holds the whole actor; an exploration schedule holds only PPO's log std.
-        if not any(p.requires_grad for p in actor_parameters(self.model)):
+        if self.warmup is not None and self.warmup.frozen:
             return
         for group in self.optimizer.param_groups:
             group["lr"] = self.learning_rate * w
@@ -472,8 +476,9 @@ def callbacks(cfg: TrainConfig, run: Path, seed: int) -> list[BaseCallback]:
     if expert is None:
         return []
     out: list[BaseCallback] = []
-    if expert.critic_warmup_steps > 0:
-        out.append(CriticWarmup(expert.critic_warmup_steps))
+    warmup = CriticWarmup(expert.critic_warmup_steps) if expert.critic_warmup_steps > 0 else None
+    if warmup is not None:
+        out.append(warmup)  # before the cloning term, which reads whether it still holds the actor
     if expert.log_std_final is not None:
         assert expert.log_std is not None  # ExpertConfig.from_mapping refuses one without the other
         out.append(ExplorationSchedule(expert.log_std, expert.log_std_final, expert.log_std_anneal_steps))
@@ -488,6 +493,7 @@ def callbacks(cfg: TrainConfig, run: Path, seed: int) -> list[BaseCallback]:
                 expert.bc_batch_size,
                 expert.bc_learning_rate,
                 seed,
+                warmup,
             )
         )
     return out
