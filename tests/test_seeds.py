@@ -26,7 +26,9 @@ pytestmark = pytest.mark.xdist_group("seeds")
 ENV = "AtmoTether-v0"
 
 
-def _fake_run(root: Path, stem: str, seed: int, returns, wall_s=None, algorithm: str | None = None) -> Path:
+def _fake_run(
+    root: Path, stem: str, seed: int, returns, wall_s=None, algorithm: str | None = None, lqr_return=None
+) -> Path:
     """A synthetic finished run folder of ``configs/<stem>.yaml`` (without normalisation, so no statistics file)
     whose ``model.zip`` is not a model: enough for everything that reads a folder without loading its policy."""
     raw = yaml.safe_load(open(f"configs/{stem}.yaml"))
@@ -45,6 +47,8 @@ def _fake_run(root: Path, stem: str, seed: int, returns, wall_s=None, algorithm:
         "wall_s": float(wall[-1]),
         "timesteps_done": int(steps[-1]),
     }
+    if lqr_return is not None:  # the paired training-time evaluations' reference (agents/workbench/training.py)
+        info["evaluation_reference"] = {"episodes": 32, "lqr_mean_return": float(lqr_return)}
     (run / "run.json").write_text(json.dumps(info))
     with (run / "learning_curve.csv").open("w", newline="") as fh:
         writer = csv.writer(fh)
@@ -96,6 +100,16 @@ def test_seed_runs_are_read_grouped_and_the_ship_choice_uses_training_evaluation
     assert chosen == paths[0] and stem == "ppo_residual" and scores[paths[1]] == 3.5
     assert choose_run(paths[:2], last=4)[0] == paths[1]  # by the mean of the last `last` evaluations
     assert config_stem(paths[2]) == "ppo"
+
+
+def test_the_ship_choice_pairs_each_seed_with_the_lqr_on_its_own_episodes(tmp_path):
+    """Each seed evaluates on episodes of its own: the seed with the higher return on easier episodes (the LQR
+    earns more there too) loses to the one further above the LQR."""
+    easy = _fake_run(tmp_path, "ppo", 0, [14_000.0, 14_000.0], lqr_return=14_200.0)  # 200 below the LQR
+    hard = _fake_run(tmp_path, "ppo", 1, [13_500.0, 13_500.0], lqr_return=13_000.0)  # 500 above it
+    chosen, _, scores = choose_run([easy, hard], last=2)
+    assert chosen == hard
+    assert scores == {easy: pytest.approx(-200.0), hard: pytest.approx(500.0)}
 
 
 def test_seed_runs_refuse_unfinished_duplicated_and_mixed_runs(tmp_path):

@@ -467,7 +467,8 @@ def seeds_markdown(report: Mapping[str, Any]) -> str:
     lines += [
         "",
         "Per seed: training steps and wall-clock, the training-time validation score (mean of the last "
-        f"{report['last']} evaluations on the training distribution), and the {suite} suite's results (mean "
+        f"{report['last']} evaluations on the training distribution, minus the LQR's mean on the same episodes "
+        f"where the run recorded it), and the {suite} suite's results (mean "
         "return and paired difference vs the LQR with their 95% t-intervals over episodes).",
         "",
         "| config | seed | steps | wall-clock (min) | validation score | mean return [95% CI] | success rate | "

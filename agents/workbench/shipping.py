@@ -1,9 +1,10 @@
 """Shipping a trained run as the package's model: choose among seeds, check, compare, and replace atomically.
 
 :func:`choose_run` picks, among runs of one config (the same config stem and algorithm: the seeds of
-``configs/ppo_residual.yaml``), the one whose last evaluations during training score highest
-(:func:`validation_score`: those episodes come from the training distribution on seeds of their own, never
-from the evaluation suites, so choosing by them does not tune on the numbers that get reported), and
+``configs/ppo_residual.yaml``), the one whose last evaluations during training score highest against the LQR
+on the same episodes (:func:`validation_score`: those episodes come from the training distribution on seeds
+of their own, never from the evaluation suites, so choosing by them does not tune on the numbers that get
+reported), and
 :func:`ship` copies its model folder (:mod:`agents.workbench.runs`) to ``agents/models/<name>``
 (:func:`shipped_folder`), where ``name`` is one of the registry's trained agents (:data:`SHIPPABLE`): by default the
 runs' config stem (:func:`ship_name`), so that ``ppo_residual`` and ``ppo``, both PPO, ship side by side.
@@ -47,11 +48,16 @@ COMPARE_EPISODES = 8
 
 
 def validation_score(run: Path, last: int) -> float:
-    """Mean evaluation return of the last ``last`` rows of a run's ``learning_curve.csv``."""
+    """The run's training-time score: the mean return of the last ``last`` rows of its ``learning_curve.csv``
+    minus the LQR's mean return on the same evaluation episodes (``run.json``'s ``evaluation_reference``), that
+    is the mean paired difference with the LQR. Each seed draws its own evaluation episodes, so raw returns
+    would favour the seed whose episodes are easier. A run evaluated without the LQR (no reference recorded)
+    scores its mean return."""
     returns = learning_curve_returns(run)
     if not returns:
         raise UserError(f"{run}/learning_curve.csv has no evaluations")
-    return float(np.mean(returns[-last:]))
+    reference = read_info(Path(run)).get("evaluation_reference") or {}
+    return float(np.mean(returns[-last:])) - float(reference.get("lqr_mean_return", 0.0))
 
 
 def config_stem(run: Path) -> str:

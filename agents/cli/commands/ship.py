@@ -8,9 +8,10 @@ default the runs' config stem (``configs/ppo_residual.yaml`` ships as ``ppo_resi
 model is shipped, not the best evaluation checkpoint.
 
 Given several runs of one config (seeds; runs of several configs are refused, naming each), it ships the one
-whose last ``--last`` evaluations during training score highest on average: those episodes come from the
-training distribution on seeds of their own, never from the evaluation suites, so choosing by them does not
-tune on the numbers that get reported.
+whose last ``--last`` evaluations during training score highest on average against the LQR on the same
+episodes (each seed draws its own; a run evaluated without the LQR scores its mean return): those episodes come
+from the training distribution on seeds of their own, never from the evaluation suites, so choosing by them
+does not tune on the numbers that get reported.
 
 Before anything in ``agents/models`` is replaced, the chosen run is copied to a staging folder beside it, its
 ``manifest.json`` written there (what the folder is: the algorithm, the config's hash, each file's SHA-256), and
