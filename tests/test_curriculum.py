@@ -1,6 +1,7 @@
 """The training curriculum: its config, the batch's start distribution, promotions and resume."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,7 +17,7 @@ ENV = "AtmoTether-v0"
 
 
 def _raw(curriculum, **env_kwargs) -> dict:
-    raw = yaml.safe_load(open("configs/ppo_scratch.yaml"))
+    raw = yaml.safe_load(Path("configs/ppo_scratch.yaml").read_text())
     raw[ENV]["env_kwargs"] = {**raw[ENV]["env_kwargs"], **env_kwargs}
     raw["curriculum"] = curriculum
     return raw
@@ -26,7 +27,7 @@ def test_the_scratch_config_has_a_curriculum_the_zoo_does_not_read() -> None:
     cfg = load_config("configs/ppo_scratch.yaml")
     assert cfg.curriculum is not None and len(cfg.curriculum.stages) >= 2
     assert cfg.curriculum.stages[0]["altitude_offset_km"] == 0.0
-    raw = yaml.safe_load(open("configs/ppo_scratch.yaml"))
+    raw = yaml.safe_load(Path("configs/ppo_scratch.yaml").read_text())
     assert parse_config({ENV: raw[ENV]}, "ppo").curriculum is None  # the zoo's reading: the env id's entry only
 
 
@@ -78,7 +79,7 @@ def test_set_start_distribution_changes_only_the_episodes_that_start() -> None:
 
 
 def _tiny_curriculum_run(tmp_path, timesteps: int):
-    raw = yaml.safe_load(open("configs/ppo_scratch.yaml"))
+    raw = yaml.safe_load(Path("configs/ppo_scratch.yaml").read_text())
     raw[ENV].update(n_envs=4, n_steps=128, batch_size=256, n_epochs=1, env_kwargs={"episode_duration_s": 100.0})
     raw[ENV]["vec_env_wrapper"] = []
     # Episodes of 2 and 4 steps end at their time limit whatever the policy does: both stages promote.

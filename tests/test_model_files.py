@@ -219,12 +219,12 @@ def test_every_shipped_folder_has_a_manifest_that_holds(name):
     for file, digest in data["files"].items():
         assert manifest.file_sha256(folder / file) == digest
     assert read_model_folder(folder).manifest.config_sha256 == manifest.config_sha256(
-        yaml.safe_load(open(folder / "config.yaml"))
+        yaml.safe_load((folder / "config.yaml").read_text())
     )
 
 
 def test_the_config_hash_does_not_depend_on_how_the_yaml_is_written():
-    raw = yaml.safe_load(open("configs/ppo.yaml"))
+    raw = yaml.safe_load(Path("configs/ppo.yaml").read_text())
     reordered = {key: dict(reversed(list(raw[key].items()))) for key in reversed(list(raw))}
     assert manifest.config_sha256(raw) == manifest.config_sha256(reordered)
     changed = {**raw, ENV: {**raw[ENV], "n_steps": raw[ENV]["n_steps"] + 1}}
@@ -387,7 +387,7 @@ def test_statistics_that_disagree_with_the_config_are_refused(tmp_path):
     folder = _shipped_copy(tmp_path)
     _edit_stats(folder, norm_obs=False)
     manifest.Manifest.build(
-        folder, "ppo", yaml.safe_load(open(folder / "config.yaml")), list(model_folder.MANIFEST_FILES)
+        folder, "ppo", yaml.safe_load((folder / "config.yaml").read_text()), list(model_folder.MANIFEST_FILES)
     ).write(folder)
     with pytest.raises(
         RunFolderError,
@@ -420,7 +420,7 @@ def _tiny_ppo_run(root: Path) -> Path:
     from agents.workbench.settings import TrainSettings
     from agents.workbench.training import start_run
 
-    raw = yaml.safe_load(open("configs/ppo.yaml"))
+    raw = yaml.safe_load(Path("configs/ppo.yaml").read_text())
     raw.pop("expert_init")  # tests/test_expert.py tests it
     raw[ENV].update({"n_envs": 4, "n_steps": 128, "batch_size": 256, "n_epochs": 2})
     raw[ENV]["env_kwargs"]["episode_duration_s"] = 100.0

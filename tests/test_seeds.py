@@ -31,7 +31,7 @@ def _fake_run(
 ) -> Path:
     """A synthetic finished run folder of ``configs/<stem>.yaml`` (without normalisation, so no statistics file)
     whose ``model.zip`` is not a model: enough for everything that reads a folder without loading its policy."""
-    raw = yaml.safe_load(open(f"configs/{stem}.yaml"))
+    raw = yaml.safe_load(Path(f"configs/{stem}.yaml").read_text())
     raw.pop("expert_init", None)  # tests/test_expert.py tests it
     raw[ENV].pop("normalize", None)
     run = root / f"{stem}_s{seed}"
@@ -315,7 +315,7 @@ def _tiny_run(root: Path, stem: str, seed: int) -> Path:
     from agents.workbench.settings import TrainSettings
     from agents.workbench.training import start_run
 
-    raw = yaml.safe_load(open(f"configs/{stem}.yaml"))
+    raw = yaml.safe_load(Path(f"configs/{stem}.yaml").read_text())
     raw.pop("expert_init", None)  # tests/test_expert.py tests it
     raw[ENV].update(TINY)
     raw[ENV]["env_kwargs"]["episode_duration_s"] = 100.0
