@@ -191,6 +191,12 @@ AGENT_SPECS: MappingProxyType[str, AgentSpec] = MappingProxyType(
                 algorithm="ppo",
             ),
             AgentSpec(
+                "ppo_held_mixed_decay",
+                AgentKind.LEARNED,
+                "ppo_held_mixed with a decaying exploration noise (configs/ppo_held_mixed_decay.yaml)",
+                algorithm="ppo",
+            ),
+            AgentSpec(
                 "ppo_stress",
                 AgentKind.LEARNED,
                 "PPO cloned from the LQR, then fine-tuned on the stress plant (configs/ppo_stress.yaml)",

@@ -68,7 +68,7 @@ def run(args: argparse.Namespace, command: str = "") -> Path:
     chosen, _, scores = choose_run(args.runs, args.last)
     name = ship_name([chosen], args.name)
     for folder, score in scores.items():
-        print(f"{folder}: mean of the last {args.last} evaluations {score:.1f}")
+        print(f"{folder}: score of the last {args.last} evaluations (return minus the LQR's, if recorded) {score:.1f}")
     target = shipped_folder(name)
     comparison = ship(chosen, target, args.check_steps, args.force, args.compare_episodes)
     if comparison is not None:
