@@ -314,7 +314,7 @@ def test_sac_buffer_is_prefilled_with_expert_transitions(tmp_path: Path) -> None
     assert np.all(np.abs(stored).max(axis=0) > 0)  # raw observations, as SB3 stores them below VecNormalize
     x = torch.as_tensor(model.get_vec_normalize_env().normalize_obs(stored).astype(np.float32))
     _, log_std, _ = model.policy.actor.get_action_dist_params(x)
-    assert abs(float(log_std.mean()) + 3.0) < 0.5  # the actor's exploration cloned towards exp(-3)
+    assert abs(float(log_std.mean().detach()) + 3.0) < 0.5  # the actor's exploration cloned towards exp(-3)
 
 
 # --- paired training-time evaluation -----------------------------------------------------------------------
