@@ -52,6 +52,8 @@ SHIPPED = {
     "ppo_residual": "ppo",
     "ppo_scratch": "ppo",
     "ppo_stress": "ppo",
+    "ppo_stress_decay": "ppo",
+    "ppo_stress_mixed_decay": "ppo",
     "ppo_lstm": "ppo_lstm",
     "sac": "sac",
     "sac_expert": "sac",
@@ -154,20 +156,35 @@ FINE_TUNING_CHANGES = {
 }
 
 
-FINE_TUNING_CONFIGS = ["ppo_held", "ppo_stress", "ppo_held_mixed", "ppo_held_mixed_explore", "ppo_held_mixed_decay"]
+#: Each fine-tuning config cloned where configs/ppo.yaml is (its distribution, its expert), and the config whose
+#: fine-tuning environments it shares.
+CLONED_AS_PPO = {
+    "ppo_held_mixed": "ppo_held",
+    "ppo_held_mixed_explore": "ppo_held",
+    "ppo_held_mixed_decay": "ppo_held",
+    "ppo_stress_mixed_decay": "ppo_stress",
+}
+#: The AtmoTether-v0 defaults (its docstring's table) that a cloning distribution writes out to undo a fine-tuning one.
+ENV_DEFAULTS = {"thrust_law": "bulge_tracking", "altitude_offset_km": 10.0}
+#: The configs that explore more after cloning (sigma 0.1), and those whose noise then falls to 0.018 at 4M steps.
+EXPLORING = ("ppo_held_mixed_explore", "ppo_held_mixed_decay", "ppo_stress_decay", "ppo_stress_mixed_decay")
+DECAYING = ("ppo_held_mixed_decay", "ppo_stress_decay", "ppo_stress_mixed_decay")
+FINE_TUNING_CONFIGS = ["ppo_held", "ppo_stress", *CLONED_AS_PPO, "ppo_stress_decay"]
 
 
 @pytest.mark.parametrize("name", FINE_TUNING_CONFIGS)
 def test_each_fine_tuning_config_is_the_ppo_recipe_with_a_longer_horizon(name):
     base, variant = load_config("configs/ppo.yaml"), load_config(f"configs/{name}.yaml")
     expert = {key: value for key, value in vars(variant.expert).items() if value != getattr(base.expert, key)}
-    if name.startswith("ppo_held_mixed"):  # cloned where configs/ppo.yaml is (its distribution, its expert)
+    if name in CLONED_AS_PPO:
         cloned_on = {**variant.env_kwargs, **expert.pop("env_kwargs")}
-        assert cloned_on == {**base.env_kwargs, "thrust_law": "bulge_tracking"}
-        assert variant.env_kwargs == load_config("configs/ppo_held.yaml").env_kwargs
-    if name in ("ppo_held_mixed_explore", "ppo_held_mixed_decay"):  # explores more: sigma 0.1 after cloning
+        written = {key: value for key, value in cloned_on.items() if value not in (None, ENV_DEFAULTS.get(key))}
+        assert written == base.env_kwargs
+    sibling = CLONED_AS_PPO.get(name, name.removesuffix("_decay"))
+    assert variant.env_kwargs == load_config(f"configs/{sibling}.yaml").env_kwargs
+    if name in EXPLORING:
         assert expert.pop("log_std") == -2.3
-    if name == "ppo_held_mixed_decay":  # ... falling to 0.018 (log_std -4) at 4M steps, not learned
+    if name in DECAYING:  # not learned
         assert (expert.pop("log_std_final"), expert.pop("log_std_anneal_steps")) == (-4.0, 4_000_000)
     hyperparams = {key: value for key, value in variant.hyperparams.items() if value != base.hyperparams.get(key)}
     assert {"expert": expert, "hyperparams": hyperparams} == FINE_TUNING_CHANGES
