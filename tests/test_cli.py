@@ -194,6 +194,17 @@ def test_benchmark_refuses_an_existing_json_unless_overwrite(tmp_path, capsys):
     assert path.read_text() == "{}"
 
 
+def test_a_run_record_keeps_the_commit_taken_at_the_start(monkeypatch):
+    monkeypatch.setattr(provenance, "git_commit", lambda: "now")
+    record = provenance.run_provenance("atmotether x", "at the start")
+    assert record == {
+        "command": "atmotether x",
+        "git_commit": "at the start",
+        "versions": provenance.package_versions(),
+    }
+    assert provenance.run_provenance("atmotether x")["git_commit"] == "now"
+
+
 def test_provenance_outside_a_checkout(monkeypatch):
     assert provenance.checkout_root() == REPO
     commit = provenance.git_commit()

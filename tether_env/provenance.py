@@ -11,6 +11,7 @@ import platform
 import subprocess
 from importlib import metadata
 from pathlib import Path
+from typing import Any
 
 PACKAGES = ("atmotether", "numpy", "scipy", "control", "numba", "gymnasium", "stable-baselines3", "torch")
 DISTRIBUTION = "atmotether"
@@ -65,3 +66,9 @@ def package_versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[pkg] = "not installed"
     return out
+
+
+def run_provenance(command: str, commit: str | None = None) -> dict[str, Any]:
+    """The keys every saved run's record shares: ``command`` (the command line), ``git_commit`` (the code's
+    version when the run began, ``commit``; None reads it now) and ``versions`` (:func:`package_versions`)."""
+    return {"command": command, "git_commit": commit or git_commit(), "versions": package_versions()}

@@ -659,7 +659,7 @@ def write_study(result: OracleStudy, out: Path, command: str, elapsed_s: float, 
 
     from agents.workbench.evaluation import EPISODE_COLUMNS, aggregate, paired_difference
     from agents.workbench.report import metric_rows
-    from tether_env.provenance import git_commit, package_versions
+    from tether_env.provenance import run_provenance
 
     out = Path(out)
     oracle_episodes = [r.episode for r in result.results]
@@ -718,11 +718,9 @@ def write_study(result: OracleStudy, out: Path, command: str, elapsed_s: float, 
     markdown = "\n".join(lines) + "\n"
     (out / "results.md").write_text(markdown)
     run_info = {
-        "command": command,
+        **run_provenance(command, commit),
         "settings": vars(result.settings),
         "elapsed_s": elapsed_s,
-        "git_commit": commit or git_commit(),
-        "versions": package_versions(),
     }
     (out / "run.json").write_text(json.dumps(run_info, indent=1))
     return markdown

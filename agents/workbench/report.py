@@ -32,7 +32,7 @@ from agents.workbench.evaluation import EPISODE_COLUMNS, EpisodeResult
 from agents.workbench.runner import Evaluation
 from agents.workbench.suites import base_suite
 from tether_env import ENV_ID
-from tether_env.provenance import git_commit, package_versions
+from tether_env.provenance import run_provenance
 
 METRICS = (
     "success_rate",
@@ -303,7 +303,7 @@ def write_evaluation(evaluation: Evaluation, out: Path, command: str = "", commi
             render_frame(agent, FRAME_SCENARIO, out / name)
             figures.append(name)
     run = {
-        "command": command,
+        **run_provenance(command, commit),
         "seed": plan.seed,
         "suites": list(plan.suites),
         "agents": list(plan.agents),
@@ -313,8 +313,6 @@ def write_evaluation(evaluation: Evaluation, out: Path, command: str = "", commi
         "stride": plan.stride,
         "plant": plan.plant,
         "elapsed_s": evaluation.elapsed_s,
-        "git_commit": commit or git_commit(),
-        "versions": package_versions(),
         "figures": figures,
     }
     (out / "run.json").write_text(json.dumps(run, indent=1))

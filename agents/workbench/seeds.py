@@ -529,7 +529,7 @@ def write_seeds(report: Mapping[str, Any], out: Path, command: str = "", commit:
     exist); the report as written to JSON (without the episodes and the learning curves' arrays). ``commit``: the
     code's when the episodes started (None reads it now)."""
     from agents.workbench.evaluation import EPISODE_COLUMNS
-    from tether_env.provenance import git_commit, package_versions
+    from tether_env.provenance import run_provenance
 
     plot_seeds(report, out / "seeds.png")
     with (out / "episodes.csv").open("w", newline="") as fh:
@@ -537,7 +537,7 @@ def write_seeds(report: Mapping[str, Any], out: Path, command: str = "", commit:
         writer.writeheader()
         writer.writerows(e.row() for e in report["episodes"])
     saved = {key: value for key, value in report.items() if key not in ("episodes", "learning_curves")}
-    saved.update(command=command, git_commit=commit or git_commit(), versions=package_versions())
+    saved.update(run_provenance(command, commit))
     (out / "seeds.json").write_text(json.dumps(saved, indent=1))
     (out / "seeds.md").write_text(seeds_markdown(saved))
     return saved

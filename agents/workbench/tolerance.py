@@ -1060,7 +1060,7 @@ def write_tolerance(
     (when ``stress_rows`` are: :func:`stress_episode_rows`) and ``run.json`` (the command, the plan, the wall
     time, the code and package versions; ``commit``, the code's at the study's start, else read now).
     """
-    from tether_env.provenance import git_commit, package_versions
+    from tether_env.provenance import run_provenance
 
     plan = result.plan
     _write_rows(out / "tolerance.csv", result.rows, ROW_COLUMNS)
@@ -1104,7 +1104,7 @@ def write_tolerance(
     ]
     (out / "tolerance.md").write_text("\n".join(part for part in parts if part))
     run = {
-        "command": command,
+        **run_provenance(command, commit),
         "agents": list(plan.agents),
         "labels": list(plan.labels),
         "parameters": [g.name for g in plan.grids],
@@ -1116,8 +1116,6 @@ def write_tolerance(
         "stress_episodes": stress_episodes,
         "tolerance_elapsed_s": result.elapsed_s,
         "elapsed_s": elapsed_s if elapsed_s is not None else result.elapsed_s,
-        "git_commit": commit or git_commit(),
-        "versions": package_versions(),
         "files": files,
     }
     (out / "run.json").write_text(json.dumps(_json_safe(run), indent=1))

@@ -53,7 +53,7 @@ from agents.workbench.runner import share_cores
 from agents.workbench.settings import TrainSettings
 from agents.workbench.training_evaluation import PairedEvaluator
 from tether_env.envs.sb3 import AtmoTetherSB3VecEnv, check_seed
-from tether_env.provenance import git_commit, package_versions
+from tether_env.provenance import git_commit, run_provenance
 
 log = logging.getLogger(__name__)
 
@@ -428,9 +428,7 @@ def start_run(
                 "algorithm": cfg.algorithm,
                 "seed": seed,
                 "config": config_path,
-                "command": command,
-                "git_commit": git_commit(),
-                "versions": package_versions(),
+                **run_provenance(command),
                 "torch_threads": TRAINING_THREADS,
                 "numba_threads": TRAINING_THREADS,
                 "n_timesteps": cfg.n_timesteps,

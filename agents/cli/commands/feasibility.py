@@ -47,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     """Run the study, write the files into ``--out`` and print the table; the results."""
     from agents.workbench.feasibility import plot_study, study
-    from tether_env.provenance import git_commit, package_versions
+    from tether_env.provenance import git_commit, run_provenance
 
     check_seed("--seed", args.seed)
     for flag, value, low in (("--cases", args.cases, 1), ("--knots", args.knots, 2)):
@@ -87,11 +87,9 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     if cases:
         plot_study(cases, results, str(args.out / "feasibility.png"))
     run_info = {
-        "command": command,
+        **run_provenance(command, commit),
         "args": {k: str(v) for k, v in vars(args).items() if not k.startswith("_")},
         "elapsed_s": time.time() - start,
-        "git_commit": commit,
-        "versions": package_versions(),
     }
     (args.out / "run.json").write_text(json.dumps(run_info, indent=1))
     print("\n".join(lines))
