@@ -107,11 +107,13 @@ def test_aggregate_metrics():
     assert agg["terminations"] == {"slack_tether": 1}
 
 
-def test_evaluate_paper_suite_end_to_end(tmp_path, monkeypatch):
+def test_evaluate_paper_suite_end_to_end(tmp_path, monkeypatch, capsys):
     from agents.workbench import runner
 
     events = record_commit_order(monkeypatch, runner, "run_evaluation")
-    results = evaluate.main(["--agents", "lqr", "--suite", "paper", "--out", str(tmp_path), "--workers", "1"])
+    argv = ["--agents", "lqr", "--suite", "paper", "--out", str(tmp_path), "--workers", "1", "--no-progress"]
+    results = evaluate.main(argv)
+    assert "episodes:" not in capsys.readouterr().err  # the progress bar's label
     lqr = results["paper"]["lqr"]
     for metric in METRICS:
         assert metric in lqr

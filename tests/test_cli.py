@@ -45,7 +45,17 @@ def test_every_subcommand_has_help_from_any_folder(tmp_path, command):
     assert result.stdout.startswith(f"usage: atmotether{' ' + command if command else ''}")
     flags = {  # a command missing here is still checked for its usage line
         None: ["--version", *COMMANDS],
-        "evaluate": ["--agents", "--suite", "--out", "--overwrite", "--seed", "--episodes", "--stride", "--workers"],
+        "evaluate": [
+            "--agents",
+            "--suite",
+            "--out",
+            "--overwrite",
+            "--seed",
+            "--episodes",
+            "--stride",
+            "--workers",
+            "--no-progress",
+        ],
         "reproduce": ["--out", "--overwrite", "--orbits", "--orbit-phases"],
         "train": ["--config", "--resume", "--seed", "--timesteps", "--eval-freq", "--no-progress"],
         "ship": ["runs", "--last", "--check-steps"],

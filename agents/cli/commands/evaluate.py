@@ -2,10 +2,10 @@
 
     atmotether evaluate --agents lqr --suite paper --out eval        (or: python -m scripts.evaluate ...)
 
-``--suite`` is ``paper`` (the paper's Fig. 10 and 11 scenarios), ``nominal`` (100 episodes of the default
-distribution), ``stress`` (offsets up to +/-20 km, bulge up to 40%, density scale +/-30%, and a plant whose
-``r_cp`` and ``I_p`` differ by up to 15% from the model the controllers were designed on), ``orbit`` (100
-episodes with the bulge apex stratified over the orbit, and paper-fig11) or ``all``.
+``--suite`` is one of the suites of :data:`agents.workbench.suites.SUITE_SPECS` (``atmotether evaluate --help``
+lists them: ``paper``, the paper's Fig. 10 and 11 scenarios; ``nominal``, 100 episodes of the default
+distribution; ``stress``, the plant off the design model; ``orbit`` and ``orbit_held``, 100 episodes with the
+bulge apex stratified over the orbit, the thrust tracking the bulge or held) or ``all``.
 Writes ``results.json`` (``{suite: {agent: {metric: value}}}``), ``episodes.csv`` (one row per episode),
 ``results.md`` (the table), ``run.json`` (command, seed, code version, package versions), and for the paper
 suite ``paper-fig10.png``, ``paper-fig11.png`` (time histories, agents overlaid) and a rendered frame per
@@ -79,6 +79,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(docs/flexible.md) on which the agents designed on the rod are tested, or both: each suite also as "
         "SUITE@flexible, every agent's episodes there paired with its own on the rod (default: rigid)",
     )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar (for logs)")
 
 
 def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
@@ -112,7 +113,7 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     log.info("%d episodes x %d agents on %d workers", len(plan.specs), len(plan.agents), plan.workers)
     commit = git_commit()  # the code the episodes run, not what the checkout holds when they end
-    evaluation = run_evaluation(plan)
+    evaluation = run_evaluation(plan, progress=not args.no_progress)
     write_evaluation(evaluation, args.out, command, commit)
     print((args.out / "results.md").read_text())
     log.info("wrote %s in %.0f s", args.out, evaluation.elapsed_s)
