@@ -54,6 +54,7 @@ SHIPPED = {
     "ppo_stress": "ppo",
     "ppo_stress_decay": "ppo",
     "ppo_stress_mixed_decay": "ppo",
+    "ppo_stress_long": "ppo",
     "ppo_lstm": "ppo_lstm",
     "sac": "sac",
     "sac_expert": "sac",
@@ -167,9 +168,17 @@ CLONED_AS_PPO = {
 #: The AtmoTether-v0 defaults (its docstring's table) that a cloning distribution writes out to undo a fine-tuning one.
 ENV_DEFAULTS = {"thrust_law": "bulge_tracking", "altitude_offset_km": 10.0}
 #: The configs that explore more after cloning (sigma 0.1), and those whose noise then falls to 0.018 at 4M steps.
-EXPLORING = ("ppo_held_mixed_explore", "ppo_held_mixed_decay", "ppo_stress_decay", "ppo_stress_mixed_decay")
-DECAYING = ("ppo_held_mixed_decay", "ppo_stress_decay", "ppo_stress_mixed_decay")
-FINE_TUNING_CONFIGS = ["ppo_held", "ppo_stress", *CLONED_AS_PPO, "ppo_stress_decay"]
+EXPLORING = (
+    "ppo_held_mixed_explore",
+    "ppo_held_mixed_decay",
+    "ppo_stress_decay",
+    "ppo_stress_mixed_decay",
+    "ppo_stress_long",
+)
+DECAYING = ("ppo_held_mixed_decay", "ppo_stress_decay", "ppo_stress_mixed_decay", "ppo_stress_long")
+#: The configs whose discount is longer still, and their sibling (the config they differ from in that alone).
+LONGER_DISCOUNT = {"ppo_stress_long": ("ppo_stress_decay", {"gamma": 0.9999, "gae_lambda": 0.995})}
+FINE_TUNING_CONFIGS = ["ppo_held", "ppo_stress", *CLONED_AS_PPO, "ppo_stress_decay", *LONGER_DISCOUNT]
 
 
 @pytest.mark.parametrize("name", FINE_TUNING_CONFIGS)
@@ -180,14 +189,16 @@ def test_each_fine_tuning_config_is_the_ppo_recipe_with_a_longer_horizon(name):
         cloned_on = {**variant.env_kwargs, **expert.pop("env_kwargs")}
         written = {key: value for key, value in cloned_on.items() if value not in (None, ENV_DEFAULTS.get(key))}
         assert written == base.env_kwargs
-    sibling = CLONED_AS_PPO.get(name, name.removesuffix("_decay"))
+    sibling = CLONED_AS_PPO.get(name) or LONGER_DISCOUNT.get(name, (name.removesuffix("_decay"),))[0]
     assert variant.env_kwargs == load_config(f"configs/{sibling}.yaml").env_kwargs
     if name in EXPLORING:
         assert expert.pop("log_std") == -2.3
     if name in DECAYING:  # not learned
         assert (expert.pop("log_std_final"), expert.pop("log_std_anneal_steps")) == (-4.0, 4_000_000)
     hyperparams = {key: value for key, value in variant.hyperparams.items() if value != base.hyperparams.get(key)}
-    assert {"expert": expert, "hyperparams": hyperparams} == FINE_TUNING_CHANGES
+    changes = {**FINE_TUNING_CHANGES, "hyperparams": {**FINE_TUNING_CHANGES["hyperparams"]}}
+    changes["hyperparams"].update(LONGER_DISCOUNT.get(name, (None, {}))[1])
+    assert {"expert": expert, "hyperparams": hyperparams} == changes
     assert set(variant.hyperparams) == set(base.hyperparams) and variant.policy_kwargs == base.policy_kwargs
     assert variant.normalize == {**base.normalize, "gamma": variant.gamma}  # the reward normaliser's discount too
 
