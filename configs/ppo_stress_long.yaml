@@ -1,7 +1,7 @@
 # configs/ppo_stress_decay.yaml with a discount that sees the stress suite's late losses: gamma 0.9999 (a
 # horizon of 10,000 steps, 5,000 s) and GAE lambda 0.995, where the other fine-tuning configs have 0.9995
-# (1,000 s). In air 10-20% denser than the design model the LQR and the stress agents lose the tether 5,000-6,800
-# s into the orbit, where the plan search holds 7 of the 11 such episodes the LQR loses (docs/orbit.md).
+# (1,000 s). In air 16-20% denser than the design model the LQR and the stress agents lose the tether
+# 4,300-6,800 s into the orbit; in air 10-20% denser the plan search holds 7 of the LQR's 11 losses (docs/orbit.md).
 #   atmotether train --config configs/ppo_stress_long.yaml --seed 0
 # rl-baselines3-zoo reads only the AtmoTether-v0 entry (it ignores expert_init) and trains the same PPO from
 # scratch, in its format:
@@ -26,7 +26,7 @@ AtmoTether-v0:
   n_steps: 256
   batch_size: 2048
   n_epochs: 5
-  gamma: 0.9999               # a 5,000 s horizon: the stress losses in denser air come 5,000-6,800 s in
+  gamma: 0.9999               # a 5,000 s horizon: the stress losses in denser air come 4,300-6,800 s in
   gae_lambda: 0.995
   learning_rate: lin_3e-5
   clip_range: 0.1
