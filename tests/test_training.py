@@ -39,6 +39,7 @@ from agents.workbench import runs
 from agents.workbench.shipping import validation_score
 from scripts import ship, train
 from tests.helpers import cli_error
+from tether_env.envs.atmotether import AtmoTetherConfig
 
 ENV = "AtmoTether-v0"
 #: The shipped configs (configs/<name>.yaml) and the algorithm each file's name gives.
@@ -157,16 +158,21 @@ FINE_TUNING_CHANGES = {
 }
 
 
-#: Each fine-tuning config cloned where configs/ppo.yaml is (its distribution, its expert), and the config whose
-#: fine-tuning environments it shares.
-CLONED_AS_PPO = {
+#: Each fine-tuning config and its sibling: the config whose environments it shares (itself where none does).
+FINE_TUNING_SIBLINGS = {
+    "ppo_held": "ppo_held",
+    "ppo_stress": "ppo_stress",
     "ppo_held_mixed": "ppo_held",
     "ppo_held_mixed_explore": "ppo_held",
     "ppo_held_mixed_decay": "ppo_held",
+    "ppo_stress_decay": "ppo_stress",
     "ppo_stress_mixed_decay": "ppo_stress",
+    "ppo_stress_long": "ppo_stress",
 }
-#: The AtmoTether-v0 defaults (its docstring's table) that a cloning distribution writes out to undo a fine-tuning one.
-ENV_DEFAULTS = {"thrust_law": "bulge_tracking", "altitude_offset_km": 10.0}
+#: The configs cloned where configs/ppo.yaml is (its distribution, its expert).
+CLONED_AS_PPO = ("ppo_held_mixed", "ppo_held_mixed_explore", "ppo_held_mixed_decay", "ppo_stress_mixed_decay")
+#: The AtmoTether-v0 defaults that a cloning distribution writes out to undo a fine-tuning one, as the env has them.
+ENV_DEFAULTS = {key: AtmoTetherConfig().resolved(key) for key in ("thrust_law", "altitude_offset_km")}
 #: The configs that explore more after cloning (sigma 0.1), and those whose noise then falls to 0.018 at 4M steps.
 EXPLORING = (
     "ppo_held_mixed_explore",
@@ -176,12 +182,11 @@ EXPLORING = (
     "ppo_stress_long",
 )
 DECAYING = ("ppo_held_mixed_decay", "ppo_stress_decay", "ppo_stress_mixed_decay", "ppo_stress_long")
-#: The configs whose discount is longer still, and their sibling (the config they differ from in that alone).
-LONGER_DISCOUNT = {"ppo_stress_long": ("ppo_stress_decay", {"gamma": 0.9999, "gae_lambda": 0.995})}
-FINE_TUNING_CONFIGS = ["ppo_held", "ppo_stress", *CLONED_AS_PPO, "ppo_stress_decay", *LONGER_DISCOUNT]
+#: The configs whose discount is longer still: their hyperparameters over the fine-tuning ones.
+LONGER_DISCOUNT = {"ppo_stress_long": {"gamma": 0.9999, "gae_lambda": 0.995}}
 
 
-@pytest.mark.parametrize("name", FINE_TUNING_CONFIGS)
+@pytest.mark.parametrize("name", FINE_TUNING_SIBLINGS)
 def test_each_fine_tuning_config_is_the_ppo_recipe_with_a_longer_horizon(name):
     base, variant = load_config("configs/ppo.yaml"), load_config(f"configs/{name}.yaml")
     expert = {key: value for key, value in vars(variant.expert).items() if value != getattr(base.expert, key)}
@@ -189,16 +194,14 @@ def test_each_fine_tuning_config_is_the_ppo_recipe_with_a_longer_horizon(name):
         cloned_on = {**variant.env_kwargs, **expert.pop("env_kwargs")}
         written = {key: value for key, value in cloned_on.items() if value not in (None, ENV_DEFAULTS.get(key))}
         assert written == base.env_kwargs
-    sibling = CLONED_AS_PPO.get(name) or LONGER_DISCOUNT.get(name, (name.removesuffix("_decay"),))[0]
-    assert variant.env_kwargs == load_config(f"configs/{sibling}.yaml").env_kwargs
+    assert variant.env_kwargs == load_config(f"configs/{FINE_TUNING_SIBLINGS[name]}.yaml").env_kwargs
     if name in EXPLORING:
         assert expert.pop("log_std") == -2.3
     if name in DECAYING:  # not learned
         assert (expert.pop("log_std_final"), expert.pop("log_std_anneal_steps")) == (-4.0, 4_000_000)
     hyperparams = {key: value for key, value in variant.hyperparams.items() if value != base.hyperparams.get(key)}
-    changes = {**FINE_TUNING_CHANGES, "hyperparams": {**FINE_TUNING_CHANGES["hyperparams"]}}
-    changes["hyperparams"].update(LONGER_DISCOUNT.get(name, (None, {}))[1])
-    assert {"expert": expert, "hyperparams": hyperparams} == changes
+    assert expert == FINE_TUNING_CHANGES["expert"]
+    assert hyperparams == {**FINE_TUNING_CHANGES["hyperparams"], **LONGER_DISCOUNT.get(name, {})}
     assert set(variant.hyperparams) == set(base.hyperparams) and variant.policy_kwargs == base.policy_kwargs
     assert variant.normalize == {**base.normalize, "gamma": variant.gamma}  # the reward normaliser's discount too
 
