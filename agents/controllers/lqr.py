@@ -28,17 +28,19 @@ Through whole orbits two more things matter (measured in ``docs/orbit.md``):
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
 from agents.controllers.base import task_of
-from tether_env.analysis.disturbance import BulgeRegulator, bulge_regulator
-from tether_env.analysis.linearize import linearize
+from tether_env.analysis.disturbance import bulge_regulator
+from tether_env.analysis.linearize import LinearModel, linearize
 from tether_env.analysis.lqr import PAPER_Q, PAPER_R, SLOW_STATES, SampledDesign, design_two_time_scale
 from tether_env.envs.observation import COS_PSI, N_OBS, SIN_PSI, slew_limited, state_deviation
 from tether_env.physics.params import check_range
+from tether_env.physics.state import R
 
 #: Slow-LQR weights on (R_p, theta_t, Rdot_p, phidot, thetadot_t): the paper's Eq. 16 on those states, but
 #: theta_t's 0.1 raised to 300 (see the module docstring).
@@ -51,6 +53,51 @@ DEFAULT_Q_SLOW = (PAPER_Q[SLOW_STATES[0]], 300.0, *(PAPER_Q[i] for i in SLOW_STA
 #: thrust tracks the bulge it costs return (docs/orbit.md), so the reference keeps 300.
 HELD_THRUST_THETA_T_WEIGHT = 1000.0
 HELD_THRUST_Q_SLOW = (DEFAULT_Q_SLOW[0], HELD_THRUST_THETA_T_WEIGHT, *DEFAULT_Q_SLOW[2:])
+
+#: The registered periodic-reference LQRs' blend (``reference_blend_km``): the periodic orbit at the
+#: equilibrium, the linear steady state from 2 km of altitude error on. Chosen on the held-thrust draw apart from
+#: the suite (``suite_episodes("orbit_held", 1)``, as ``HELD_THRUST_THETA_T_WEIGHT``) with ``lqr_held``'s weights:
+#: of 2, 4 and 8 km (99 of 100 each; no blend 98 with the periodic orbit, 98 with the linear), the highest mean
+#: return (14,377; 14,034 without a blend, 13,682 linear).
+PERIODIC_BLEND_KM = 2.0
+
+#: The periodic steady states a controller can track: the linear model's and the nonlinear model's.
+REFERENCES = ("linear", "periodic")
+
+
+class BulgeReference(Protocol):
+    """A periodic steady state under the bulge: the deviations from the equilibrium at given phases."""
+
+    def steady_state(self, bulge_amplitude: float, sin_psi: NDArray, cos_psi: NDArray) -> tuple[NDArray, NDArray]:
+        """``(dx (..., 7), dlambda (...))`` at bulge phases given by their sines and cosines."""
+        ...
+
+
+def check_reference(reference: str) -> None:
+    """``ValueError`` naming ``reference`` unless it is one of :data:`REFERENCES`."""
+    if reference not in REFERENCES:
+        raise ValueError(f"reference = {reference!r} is not one of {REFERENCES}")
+
+
+def bulge_reference(
+    task: Any, reference: str, bulge_amplitude: float, linear_model: LinearModel | None = None
+) -> BulgeReference:
+    """The steady state ``reference`` names (one of :data:`REFERENCES`) for ``task``'s equilibrium (the linear
+    one on ``linear_model``, by default the equilibrium's linearisation). Without a bulge (``bulge_amplitude``
+    0) the nonlinear model's periodic orbit is the equilibrium itself, which the linear steady state (zero) is
+    exactly, so ``"periodic"`` gives the linear one there.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name.
+    """
+    check_reference(reference)
+    if reference == "periodic" and bulge_amplitude > 0.0:
+        from agents.controllers.periodic import periodic_orbit
+
+        return periodic_orbit(task)
+    return bulge_regulator(linearize(task.equilibrium) if linear_model is None else linear_model)
 
 
 class LQRAgent:
@@ -74,11 +121,23 @@ class LQRAgent:
     bulge_feedforward
         Feed the bulge's periodic steady state forward (the amplitude the environment is configured with; its
         phase is observed) and regulate the deviation from it.
+    reference
+        Which periodic steady state: ``"linear"``, the linear model's
+        (:func:`~tether_env.analysis.disturbance.bulge_regulator`), or ``"periodic"``, the nonlinear model's
+        orbit with the altitude held (:func:`agents.controllers.periodic.periodic_orbit`; needs casadi;
+        without a bulge, or with its feedforward off, the two are the same: the equilibrium).
+    reference_blend_km
+        With ``reference="periodic"``: fade the periodic reference into the linear one as the altitude error
+        grows, all periodic at 0 and all linear from this error on, km, > 0 (``None``: periodic everywhere).
+        Far below the equilibrium the orbit's lambda, lower than the linear one on part of the cycle, can pull
+        lambda down until the tether slackens; near the equilibrium the orbit is what holds the altitude
+        (docs/nmpc.md, "A periodic reference").
 
     Raises
     ------
     ValueError
-        If ``env`` is not an AtmoTether-v0 environment, or ``slew_per_s`` is not positive.
+        If ``env`` is not an AtmoTether-v0 environment, ``slew_per_s`` is not positive, or ``reference`` is not
+        one of :data:`REFERENCES`.
     """
 
     def __init__(
@@ -91,9 +150,16 @@ class LQRAgent:
         slow_limit: float = 0.5,
         slew_per_s: float = 0.1,
         bulge_feedforward: bool = True,
+        reference: str = "linear",
+        reference_blend_km: float | None = None,
     ) -> None:
         task = task_of(env, "LQRAgent")
         check_range("slew_per_s", slew_per_s, 0.0, low_open=True)
+        check_reference(reference)
+        if reference_blend_km is not None:
+            check_range("reference_blend_km", reference_blend_km, 0.0, low_open=True)
+            if reference != "periodic":
+                raise ValueError(f"reference_blend_km = {reference_blend_km!r} needs reference = 'periodic'")
         self.equilibrium = task.equilibrium
         self.control_period_s = task.control_period_s
         self.design: SampledDesign = design_two_time_scale(
@@ -107,7 +173,12 @@ class LQRAgent:
         )
         self.max_step = slew_per_s * task.control_period_s
         self.bulge_amplitude = float(task.config.resolved("bulge_amplitude")) if bulge_feedforward else 0.0
-        self.regulator: BulgeRegulator = bulge_regulator(self.design.linear_model)
+        self.reference = reference
+        self.regulator: BulgeReference = bulge_reference(
+            task, reference, self.bulge_amplitude, self.design.linear_model
+        )
+        self.reference_blend_km = None if reference_blend_km is None else float(reference_blend_km)
+        self.linear_regulator = bulge_regulator(self.design.linear_model)
         self.observation_space = task.observation_space
         self.action_space = task.action_space
 
@@ -121,9 +192,22 @@ class LQRAgent:
     def command(self, observation: NDArray) -> NDArray[np.float32]:
         """The control law's lambda before the slew limit, saturated to [-1, 1], (..., 1)."""
         obs = np.asarray(observation, dtype=np.float64)
-        dx_ss, dlam_ss = self.regulator.steady_state(self.bulge_amplitude, obs[..., SIN_PSI], obs[..., COS_PSI])
+        dx_ss, dlam_ss = self.steady_state(obs)
         lam = self.equilibrium.lam + dlam_ss + self.design.delta_lambda(state_deviation(obs) - dx_ss)
         return np.clip(lam, -1.0, 1.0)[..., None].astype(np.float32)
+
+    def steady_state(self, observation: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The reference the law regulates about at observations (..., 10): ``(dx_ss (..., 7) SI,
+        dlambda_ss (...))``, the periodic steady state at the observed bulge phase (blended by the altitude
+        error with ``reference_blend_km``)."""
+        obs = np.asarray(observation, dtype=np.float64)
+        sin_psi, cos_psi = obs[..., SIN_PSI], obs[..., COS_PSI]
+        dx_ss, dlam_ss = self.regulator.steady_state(self.bulge_amplitude, sin_psi, cos_psi)
+        if self.reference_blend_km is None:
+            return dx_ss, dlam_ss
+        dx_lin, dlam_lin = self.linear_regulator.steady_state(self.bulge_amplitude, sin_psi, cos_psi)
+        w = np.clip(1.0 - np.abs(state_deviation(obs)[..., R]) / (1e3 * self.reference_blend_km), 0.0, 1.0)
+        return dx_lin + w[..., None] * (dx_ss - dx_lin), dlam_lin + w * (dlam_ss - dlam_lin)
 
     def predict(
         self,

@@ -66,8 +66,13 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from agents.controllers.base import task_of
-from agents.controllers.lqr import DEFAULT_Q_SLOW, HELD_THRUST_THETA_T_WEIGHT, LQRAgent
-from tether_env.analysis.disturbance import bulge_regulator
+from agents.controllers.lqr import (
+    DEFAULT_Q_SLOW,
+    HELD_THRUST_THETA_T_WEIGHT,
+    LQRAgent,
+    bulge_reference,
+    check_reference,
+)
 from tether_env.analysis.linearize import linearize
 from tether_env.analysis.lqr import PAPER_Q, PAPER_R, zoh
 from tether_env.envs.observation import (
@@ -240,6 +245,10 @@ class NMPCAgent:
         Compile the model's interval function with gcc (cached on disk; ``"auto"``: if gcc is present).
     cache_dir
         Where compiled functions are kept.
+    reference
+        The periodic steady state the cost is taken about, and the fallback LQR tracks: ``"linear"`` (the
+        linear model's) or ``"periodic"`` (the nonlinear model's orbit with the altitude held,
+        :func:`agents.controllers.periodic.periodic_orbit`).
 
     Attributes
     ----------
@@ -268,9 +277,11 @@ class NMPCAgent:
         qp_solver: str = "daqp",
         jit: bool | str = "auto",
         cache_dir: str | Path = DEFAULT_CACHE,
+        reference: str = "linear",
     ) -> None:
         casadi = _casadi()
         task = task_of(env, "NMPCAgent")
+        check_reference(reference)
         self.blocks = _check_blocks(blocks)
         Q = np.asarray(Q, dtype=float)
         if Q.shape != (N_LINEAR_STATE,) or not np.all(np.isfinite(Q)) or np.any(Q < 0):
@@ -303,7 +314,8 @@ class NMPCAgent:
         # The reference: the bulge's periodic steady state, as the LQR's feedforward.
         lm = linearize(task.equilibrium)
         self.scales = lm.S.copy()
-        self.regulator = bulge_regulator(lm)
+        self.reference = reference
+        self.regulator = bulge_reference(task, reference, self.bulge_amplitude, lm)
         self.orbital_rate = float(self.equilibrium.orbital_rate)
 
         # Weights and the terminal cost: the discrete LQR's Riccati solution on the ZOH model.
@@ -355,7 +367,7 @@ class NMPCAgent:
         self.attitude_penalty = (1e4, 1e5)
 
         # The fallback and the initial guess.
-        self.lqr = LQRAgent(task, slew_per_s=slew_per_s)
+        self.lqr = LQRAgent(task, slew_per_s=slew_per_s, reference=reference)
         self._plans: dict[int, _Plan] = {}
         #: Per batch row, since its last ``episode_start``: solve times, s, and failed solves.
         self._row_times: dict[int, list[float]] = {}

@@ -122,6 +122,18 @@ def _lqr_held(env: gym.Env) -> Agent:
     return LQRAgent(env, Q_slow=HELD_THRUST_Q_SLOW)
 
 
+def _lqr_periodic(env: gym.Env) -> Agent:
+    from agents.controllers.lqr import PERIODIC_BLEND_KM, LQRAgent
+
+    return LQRAgent(env, reference="periodic", reference_blend_km=PERIODIC_BLEND_KM)
+
+
+def _lqr_held_periodic(env: gym.Env) -> Agent:
+    from agents.controllers.lqr import HELD_THRUST_Q_SLOW, PERIODIC_BLEND_KM, LQRAgent
+
+    return LQRAgent(env, Q_slow=HELD_THRUST_Q_SLOW, reference="periodic", reference_blend_km=PERIODIC_BLEND_KM)
+
+
 def _lqr_adaptive(env: gym.Env) -> Agent:
     from agents.controllers.adaptive import LQRAdaptiveAgent
 
@@ -138,6 +150,12 @@ def _nmpc_held(env: gym.Env) -> Agent:
     from agents.controllers.nmpc import HELD_THRUST_Q, NMPCAgent
 
     return NMPCAgent(env, Q=HELD_THRUST_Q)
+
+
+def _nmpc_held_periodic(env: gym.Env) -> Agent:
+    from agents.controllers.nmpc import HELD_THRUST_Q, NMPCAgent
+
+    return NMPCAgent(env, Q=HELD_THRUST_Q, reference="periodic")
 
 
 def _trim(env: gym.Env) -> Agent:
@@ -159,6 +177,18 @@ AGENT_SPECS: MappingProxyType[str, AgentSpec] = MappingProxyType(
                 _lqr_held,
             ),
             AgentSpec(
+                "lqr_periodic",
+                AgentKind.DESIGNED,
+                "the LQR tracking the nonlinear model's periodic orbit near the equilibrium (needs casadi)",
+                _lqr_periodic,
+            ),
+            AgentSpec(
+                "lqr_held_periodic",
+                AgentKind.DESIGNED,
+                "lqr_held tracking the nonlinear model's periodic orbit (needs casadi)",
+                _lqr_held_periodic,
+            ),
+            AgentSpec(
                 "lqr_adaptive",
                 AgentKind.DESIGNED,
                 "the LQR with the density scale estimated online and its trim following it",
@@ -170,6 +200,12 @@ AGENT_SPECS: MappingProxyType[str, AgentSpec] = MappingProxyType(
                 AgentKind.PLANNER,
                 "the nonlinear MPC with lqr_held's tether-angle weighting (needs casadi)",
                 _nmpc_held,
+            ),
+            AgentSpec(
+                "nmpc_held_periodic",
+                AgentKind.PLANNER,
+                "nmpc_held with its cost about the nonlinear model's periodic orbit (needs casadi)",
+                _nmpc_held_periodic,
             ),
             AgentSpec("ppo", AgentKind.LEARNED, "PPO policy cloned from the LQR (configs/ppo.yaml)", algorithm="ppo"),
             AgentSpec(
