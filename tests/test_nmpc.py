@@ -147,6 +147,26 @@ def test_a_failed_solve_falls_back_and_is_counted(agent: NMPCAgent, monkeypatch)
     assert abs(float(fresh[0]) - float(obs[PREVIOUS_LAMBDA])) <= agent.max_step + 1e-6
 
 
+def test_the_lqr_fallback_drops_the_plan(agent: NMPCAgent, monkeypatch):
+    """``fallback="lqr"``: a failed solve with a plan at hand still takes the LQR's command, and the next step
+    starts a fresh plan (a stale open-loop plan is not replayed)."""
+    agent.reset_stats()
+    monkeypatch.setattr(agent, "fallback", "lqr")
+    obs = _equilibrium_obs(agent.lam_eq)
+    obs[0] = 0.3
+    first, _ = agent.predict(obs, episode_start=np.array([True]))
+    real_qp = agent._qp_solve
+    monkeypatch.setattr(agent, "_qp_solve", lambda *args: (None, False))
+    obs[PREVIOUS_LAMBDA] = first[0]
+    second, _ = agent.predict(obs)
+    assert agent.stats["failures"] == 1 and agent.stats["fallback_lqr"] == 1 and agent.stats["fallback_plan"] == 0
+    assert float(second[0]) == pytest.approx(float(agent.lqr.act(obs)[0]), abs=1e-6)
+    assert 0 not in agent._plans
+    monkeypatch.setattr(agent, "_qp_solve", real_qp)
+    agent.predict(obs)
+    assert agent.stats["resets"] == 2 and 0 in agent._plans  # planned afresh
+
+
 def test_a_new_episode_is_detected_without_episode_start(agent: NMPCAgent):
     agent.reset_stats()
     obs = _equilibrium_obs(agent.lam_eq)
@@ -174,6 +194,7 @@ def test_a_new_episode_is_detected_without_episode_start(agent: NMPCAgent):
         ({"start_iterations": 2.5}, r"start_iterations = 2.5.*\[1, 50\]"),
         ({"qp_solver": "cplex"}, r"qp_solver = 'cplex' is not one of \('daqp'"),
         ({"jit": "yes"}, r"jit = 'yes' must be True, False or 'auto'"),
+        ({"fallback": "none"}, r"fallback = 'none' is not one of \('plan', 'lqr'\)"),
         ({"Q": (1.0, 2.0)}, r"Q = \[1.0, 2.0\] must be 7 finite weights"),
     ],
 )

@@ -168,6 +168,27 @@ def test_the_blend_is_the_orbit_at_the_equilibrium_and_the_linear_steady_state_f
         np.testing.assert_allclose(mixed, 0.5 * (lin + per), rtol=1e-12, atol=1e-15)
 
 
+def test_the_nmpc_blends_its_horizons_reference_by_the_measured_altitude_error(orbit: PeriodicOrbit):
+    """All orbit at the equilibrium, all linear 3 km below it, as the LQR's blend; the fallback LQR blends too."""
+    env = gym.make("AtmoTether-v0", thrust_law="held")
+    agents = {
+        "linear": NMPCAgent(env, jit=False),
+        "orbit": NMPCAgent(env, reference="periodic", jit=False),
+        "blended": NMPCAgent(env, reference="periodic", reference_blend_km=2.0, jit=False),
+    }
+    assert agents["blended"].lqr.reference_blend_km == 2.0 and agents["orbit"].lqr.reference_blend_km is None
+    x0 = agents["blended"].x_eq.copy()
+    x0[PHI] = 1.3
+    for dh_m, same_as in ((0.0, "orbit"), (-3e3, "linear")):
+        x = x0.copy()
+        x[R] += dh_m
+        for mine, theirs in zip(agents["blended"]._reference(x), agents[same_as]._reference(x), strict=True):
+            np.testing.assert_allclose(mine, theirs, rtol=0.0, atol=1e-12)
+    assert np.abs(agents["orbit"]._reference(x0)[1] - agents["linear"]._reference(x0)[1]).max() > 0.05
+    with pytest.raises(ValueError, match=r"reference_blend_km = 2.0 needs reference = 'periodic'"):
+        NMPCAgent(env, reference_blend_km=2.0, jit=False)
+
+
 def test_without_a_bulge_the_periodic_reference_is_the_equilibrium():
     """No bulge (the paper's Fig. 10), or its feedforward off: the orbit is the equilibrium, the linear steady
     state (zero) is exact, and the agent tracks that."""
@@ -197,3 +218,7 @@ def test_bad_arguments_are_refused(orbit: PeriodicOrbit):
         periodic_orbit(_task(), lambda_weight=0.0)
     with pytest.raises(ValueError, match="bulge_amplitude = 0"):
         periodic_orbit(_task(bulge_amplitude=0.0))
+    with pytest.raises(ValueError, match=r"max_iterations = 0"):
+        periodic_orbit(_task(), max_iterations=0)
+    with pytest.raises(ValueError, match=r"orbits = 0.5"):
+        steady_oscillation_km(LQRAgent(env), {"thrust_law": "held"}, orbits=0.5)

@@ -40,6 +40,7 @@ from agents.workbench.shipping import validation_score
 from scripts import ship, train
 from tests.helpers import cli_error
 from tether_env.envs.atmotether import AtmoTetherConfig
+from tether_env.provenance import git_commit, package_versions
 
 ENV = "AtmoTether-v0"
 #: The shipped configs (configs/<name>.yaml) and the algorithm each file's name gives.
@@ -644,7 +645,10 @@ def test_resume_extends_the_run_to_the_new_budget(tmp_path, ppo_run):
     evaluations = np.load(run / "eval" / "evaluations.npz")
     assert evaluations["timesteps"].tolist() == [0, 512, 1024, 1536, 2048] and evaluations["results"].shape == (5, 2)
     assert [c.timesteps for c in runs.checkpoints(run)] == [2048, 1536, 1024, 512]  # and checkpoint frequency
-    assert _info(run)["resumes"][0]["from_timesteps"] == 1024
+    resume = _info(run)["resumes"][0]
+    assert resume["from_timesteps"] == 1024
+    # What the resumed part was made with, as the start records it (the code may have changed in between).
+    assert resume["versions"] == package_versions() and resume["git_commit"] == git_commit()
     with pytest.raises(errors.RunFolderError, match="nothing to resume; extend it with --timesteps N, N >= 2560"):
         train.main(["--resume", str(run), "--no-progress"])
 

@@ -100,6 +100,33 @@ def bulge_reference(
     return bulge_regulator(linearize(task.equilibrium) if linear_model is None else linear_model)
 
 
+def blended_steady_state(
+    periodic: BulgeReference,
+    linear: BulgeReference,
+    blend_km: float,
+    bulge_amplitude: float,
+    sin_psi: NDArray,
+    cos_psi: NDArray,
+    altitude_error_m: NDArray | float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(dx (..., 7), dlambda (...))``: ``periodic``'s steady state faded into ``linear``'s as the altitude error
+    grows, all periodic at 0 and all linear from ``blend_km`` km on (``altitude_error_m`` in m, broadcast with
+    the phases). See ``LQRAgent``'s ``reference_blend_km``."""
+    dx_ss, dlam_ss = periodic.steady_state(bulge_amplitude, sin_psi, cos_psi)
+    dx_lin, dlam_lin = linear.steady_state(bulge_amplitude, sin_psi, cos_psi)
+    w = np.clip(1.0 - np.abs(np.asarray(altitude_error_m, dtype=float)) / (1e3 * blend_km), 0.0, 1.0)
+    w = np.broadcast_to(w, np.shape(dlam_ss))
+    return dx_lin + w[..., None] * (dx_ss - dx_lin), dlam_lin + w * (dlam_ss - dlam_lin)
+
+
+def check_blend(reference: str, reference_blend_km: float | None) -> None:
+    """``ValueError`` unless ``reference_blend_km`` is None or positive with ``reference == "periodic"``."""
+    if reference_blend_km is not None:
+        check_range("reference_blend_km", reference_blend_km, 0.0, low_open=True)
+        if reference != "periodic":
+            raise ValueError(f"reference_blend_km = {reference_blend_km!r} needs reference = 'periodic'")
+
+
 class LQRAgent:
     """LQR reference agent with the Stable-Baselines3 predictor interface.
 
@@ -156,10 +183,7 @@ class LQRAgent:
         task = task_of(env, "LQRAgent")
         check_range("slew_per_s", slew_per_s, 0.0, low_open=True)
         check_reference(reference)
-        if reference_blend_km is not None:
-            check_range("reference_blend_km", reference_blend_km, 0.0, low_open=True)
-            if reference != "periodic":
-                raise ValueError(f"reference_blend_km = {reference_blend_km!r} needs reference = 'periodic'")
+        check_blend(reference, reference_blend_km)
         self.equilibrium = task.equilibrium
         self.control_period_s = task.control_period_s
         self.design: SampledDesign = design_two_time_scale(
@@ -178,7 +202,8 @@ class LQRAgent:
             task, reference, self.bulge_amplitude, self.design.linear_model
         )
         self.reference_blend_km = None if reference_blend_km is None else float(reference_blend_km)
-        self.linear_regulator = bulge_regulator(self.design.linear_model)
+        #: The blend's linear end (None without a blend).
+        self.linear_regulator = None if reference_blend_km is None else bulge_regulator(self.design.linear_model)
         self.observation_space = task.observation_space
         self.action_space = task.action_space
 
@@ -202,12 +227,17 @@ class LQRAgent:
         error with ``reference_blend_km``)."""
         obs = np.asarray(observation, dtype=np.float64)
         sin_psi, cos_psi = obs[..., SIN_PSI], obs[..., COS_PSI]
-        dx_ss, dlam_ss = self.regulator.steady_state(self.bulge_amplitude, sin_psi, cos_psi)
-        if self.reference_blend_km is None:
-            return dx_ss, dlam_ss
-        dx_lin, dlam_lin = self.linear_regulator.steady_state(self.bulge_amplitude, sin_psi, cos_psi)
-        w = np.clip(1.0 - np.abs(state_deviation(obs)[..., R]) / (1e3 * self.reference_blend_km), 0.0, 1.0)
-        return dx_lin + w[..., None] * (dx_ss - dx_lin), dlam_lin + w * (dlam_ss - dlam_lin)
+        if self.reference_blend_km is None or self.linear_regulator is None:
+            return self.regulator.steady_state(self.bulge_amplitude, sin_psi, cos_psi)
+        return blended_steady_state(
+            self.regulator,
+            self.linear_regulator,
+            self.reference_blend_km,
+            self.bulge_amplitude,
+            sin_psi,
+            cos_psi,
+            state_deviation(obs)[..., R],
+        )
 
     def predict(
         self,

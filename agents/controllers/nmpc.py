@@ -36,7 +36,10 @@ Formulation (the measurements behind each choice are in ``docs/nmpc.md``):
   The full NLP solved to convergence with IPOPT, CasADi's SQP or FATROP is measured against this in
   ``docs/nmpc.md`` (:func:`build_nlp`).
 * **Fallback**: when the QP fails or returns a non-finite step, the command is the previous plan shifted by
-  one step if there is one, else the LQR's command, both slew-limited; ``stats["failures"]`` counts them.
+  one step if there is one, else the LQR's command, both slew-limited (``fallback="plan"``); or always the
+  LQR's command, the plan dropped so that the next step plans afresh from the LQR's closed loop
+  (``fallback="lqr"``: after a deep start, a plan the solver could not repair replayed open loop for several
+  steps slackened the tether; docs/nmpc.md). ``stats["failures"]`` counts them.
 
 The agent is stateful (the warm start). It resets a row's plan when ``episode_start`` says so, and also when
 the observation does not continue the plan (the bulge phase or the radius away from what the plan predicted:
@@ -70,9 +73,12 @@ from agents.controllers.lqr import (
     DEFAULT_Q_SLOW,
     HELD_THRUST_THETA_T_WEIGHT,
     LQRAgent,
+    blended_steady_state,
     bulge_reference,
+    check_blend,
     check_reference,
 )
+from tether_env.analysis.disturbance import bulge_regulator
 from tether_env.analysis.linearize import linearize
 from tether_env.analysis.lqr import PAPER_Q, PAPER_R, zoh
 from tether_env.envs.observation import (
@@ -107,6 +113,8 @@ HELD_THRUST_Q = (
     HELD_THRUST_THETA_T_WEIGHT * DEFAULT_Q[0] / DEFAULT_Q_SLOW[0],
     *DEFAULT_Q[2:],
 )
+#: What a failed solve falls back on: the previous plan shifted (the LQR where there is none), or the LQR.
+FALLBACKS = ("plan", "lqr")
 #: Default move blocking: the intervals each free lambda value holds (20 intervals of 0.5 s, 12 values).
 DEFAULT_BLOCKS = (1, 1, 1, 1, 1, 1, 1, 1, 2, 2, 4, 4)
 #: The QP solvers the agent accepts (CasADi conic plugins that take a dense QP).
@@ -249,6 +257,13 @@ class NMPCAgent:
         The periodic steady state the cost is taken about, and the fallback LQR tracks: ``"linear"`` (the
         linear model's) or ``"periodic"`` (the nonlinear model's orbit with the altitude held,
         :func:`agents.controllers.periodic.periodic_orbit`).
+    reference_blend_km
+        With ``reference="periodic"``: fade the orbit into the linear steady state by the measured altitude
+        error, all linear from this error on, km (``None``: the orbit everywhere); the fallback LQR blends
+        the same way (``LQRAgent``'s ``reference_blend_km``).
+    fallback
+        What a failed solve commands, one of :data:`FALLBACKS`: ``"plan"``, the previous plan shifted (the LQR
+        where there is none), or ``"lqr"``, the LQR's command with the plan dropped.
 
     Attributes
     ----------
@@ -278,10 +293,16 @@ class NMPCAgent:
         jit: bool | str = "auto",
         cache_dir: str | Path = DEFAULT_CACHE,
         reference: str = "linear",
+        reference_blend_km: float | None = None,
+        fallback: str = "plan",
     ) -> None:
         casadi = _casadi()
         task = task_of(env, "NMPCAgent")
         check_reference(reference)
+        check_blend(reference, reference_blend_km)
+        if fallback not in FALLBACKS:
+            raise ValueError(f"fallback = {fallback!r} is not one of {FALLBACKS}")
+        self.fallback = fallback
         self.blocks = _check_blocks(blocks)
         Q = np.asarray(Q, dtype=float)
         if Q.shape != (N_LINEAR_STATE,) or not np.all(np.isfinite(Q)) or np.any(Q < 0):
@@ -316,6 +337,8 @@ class NMPCAgent:
         self.scales = lm.S.copy()
         self.reference = reference
         self.regulator = bulge_reference(task, reference, self.bulge_amplitude, lm)
+        self.reference_blend_km = None if reference_blend_km is None else float(reference_blend_km)
+        self.linear_regulator = None if reference_blend_km is None else bulge_regulator(lm)
         self.orbital_rate = float(self.equilibrium.orbital_rate)
 
         # Weights and the terminal cost: the discrete LQR's Riccati solution on the ZOH model.
@@ -367,7 +390,7 @@ class NMPCAgent:
         self.attitude_penalty = (1e4, 1e5)
 
         # The fallback and the initial guess.
-        self.lqr = LQRAgent(task, slew_per_s=slew_per_s, reference=reference)
+        self.lqr = LQRAgent(task, slew_per_s=slew_per_s, reference=reference, reference_blend_km=reference_blend_km)
         self._plans: dict[int, _Plan] = {}
         #: Per batch row, since its last ``episode_start``: solve times, s, and failed solves.
         self._row_times: dict[int, list[float]] = {}
@@ -434,12 +457,24 @@ class NMPCAgent:
         x[PHI] = math.atan2(float(obs[SIN_PSI]), float(obs[COS_PSI]))
         return x
 
-    def _reference(self, psi0: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The bulge's periodic steady state along the horizon: states (N+1, 7) SI deviations from the
-        equilibrium at the nodes and lambda (N,) on the intervals."""
+    def _reference(self, x0: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The bulge's periodic steady state along the horizon from the planner's state ``x0`` (8,): states
+        (N+1, 7) SI deviations from the equilibrium at the nodes and lambda (N,) on the intervals (with a
+        blend, weighted by ``x0``'s altitude error over the whole horizon)."""
         t = np.arange(self.n_intervals + 1) * self.control_period_s
-        psi = psi0 + self.orbital_rate * t
-        dx, dlam = self.regulator.steady_state(self.bulge_amplitude, np.sin(psi), np.cos(psi))
+        psi = float(x0[PHI]) + self.orbital_rate * t
+        if self.reference_blend_km is None or self.linear_regulator is None:
+            dx, dlam = self.regulator.steady_state(self.bulge_amplitude, np.sin(psi), np.cos(psi))
+        else:
+            dx, dlam = blended_steady_state(
+                self.regulator,
+                self.linear_regulator,
+                self.reference_blend_km,
+                self.bulge_amplitude,
+                np.sin(psi),
+                np.cos(psi),
+                float(x0[R] - self.x_eq[R]),
+            )
         return dx, self.lam_eq + dlam[:-1]
 
     # --- the plan -----------------------------------------------------------------------------------------
@@ -484,7 +519,7 @@ class NMPCAgent:
         z = np.asarray(sol["x"]).ravel()
         return z, bool(self._qp.stats().get("success", False))
 
-    def _iterate(self, plan: _Plan, x0: NDArray[np.float64], lam_prev: float, psi0: float) -> tuple[_Plan, bool]:
+    def _iterate(self, plan: _Plan, x0: NDArray[np.float64], lam_prev: float) -> tuple[_Plan, bool]:
         """One Gauss-Newton SQP iteration of the multiple-shooting problem at ``plan``; ``(new plan, ok)``."""
         N, n_u = self.n_intervals, self.n_u
         xbar = plan.x.copy()
@@ -508,7 +543,7 @@ class NMPCAgent:
             M[k + 1] = A[k] @ M[k]
             M[k + 1, :, self.block_of[k]] += B[k]
 
-        dx_ref, lam_ref = self._reference(psi0)
+        dx_ref, lam_ref = self._reference(x0)
         W = 1.0 / self.scales
         e0 = (xbar[1:, :N_LINEAR_STATE] + c[1:, :N_LINEAR_STATE] - self.x_eq[:N_LINEAR_STATE] - dx_ref[1:]) * W
         Me = M[1:, :N_LINEAR_STATE, :] * W[None, :, None]  # (N, 7, n_u)
@@ -580,7 +615,6 @@ class NMPCAgent:
         if fresh or row not in self._row_times:
             self._row_times[row], self._row_failures[row] = [], 0
         x0 = self.model_state(obs)
-        psi0 = float(x0[PHI])
         plan = self._plans.get(row)
         if plan is not None:
             plan = self._shift(plan)
@@ -596,7 +630,7 @@ class NMPCAgent:
             shifted = plan
         ok = True
         for _ in range(iterations):
-            plan, ok = self._iterate(plan, x0, lam_prev, psi0)
+            plan, ok = self._iterate(plan, x0, lam_prev)
             if not ok:
                 break
         if ok:
@@ -605,7 +639,7 @@ class NMPCAgent:
         else:
             self.stats["failures"] += 1
             self._row_failures[row] += 1
-            if shifted is not None and np.all(np.isfinite(shifted.u)):
+            if self.fallback == "plan" and shifted is not None and np.all(np.isfinite(shifted.u)):
                 self.stats["fallback_plan"] += 1
                 lam = float(shifted.u[0])
                 self._plans[row] = shifted
@@ -656,7 +690,7 @@ def build_nlp(agent: NMPCAgent, solver: str, options: dict[str, Any] | None = No
     x_N`` (FATROP's structure detection wants that order), ``u_k`` the interval's lambda, equal within a
     block by an equality constraint.
 
-    Returns ``(solver, pack)``: the nlpsol and ``pack(x0, lam_prev, psi0, plan)``, the keyword arguments
+    Returns ``(solver, pack)``: the nlpsol and ``pack(x0, lam_prev, plan)``, the keyword arguments
     of a call warm-started from ``plan``.
     """
     casadi = _casadi()
@@ -705,8 +739,8 @@ def build_nlp(agent: NMPCAgent, solver: str, options: dict[str, Any] | None = No
         options.setdefault("equality", [lo == hi for lo, hi in zip(lbg, ubg, strict=True)])
     solver_fn = casadi.nlpsol("nmpc_nlp", solver, nlp, options)
 
-    def pack(x0v: NDArray, lam_prev_v: float, psi0: float, plan: _Plan) -> dict[str, Any]:
-        dx_ref, lam_ref_v = agent._reference(psi0)
+    def pack(x0v: NDArray, lam_prev_v: float, plan: _Plan) -> dict[str, Any]:
+        dx_ref, lam_ref_v = agent._reference(x0v)
         u_int = plan.u[agent.block_of]
         guess: list[float] = []
         for k in range(N):
@@ -718,7 +752,16 @@ def build_nlp(agent: NMPCAgent, solver: str, options: dict[str, Any] | None = No
     return solver_fn, pack
 
 
-__all__ = ["DEFAULT_BLOCKS", "DEFAULT_Q", "QP_SOLVERS", "NMPCAgent", "build_nlp", "interval_function", "planner_params"]
+__all__ = [
+    "DEFAULT_BLOCKS",
+    "DEFAULT_Q",
+    "FALLBACKS",
+    "QP_SOLVERS",
+    "NMPCAgent",
+    "build_nlp",
+    "interval_function",
+    "planner_params",
+]
 
 
 # --- measurement (docs/nmpc.md) ------------------------------------------------------------------------------
@@ -778,7 +821,7 @@ def _solvers_main(args: Any) -> None:
     for k in range(args.steps):
         if k > 0 and k % args.every == 0:
             x0 = agent.model_state(obs)
-            cases.append((x0, float(obs[PREVIOUS_LAMBDA]), float(x0[PHI]), agent._shift(agent._plans[0])))
+            cases.append((x0, float(obs[PREVIOUS_LAMBDA]), agent._shift(agent._plans[0])))
         action, _ = agent.predict(obs, episode_start=np.array([k == 0]))
         obs, _, terminated, truncated, _ = env.step(action)
         if terminated or truncated:
@@ -829,10 +872,10 @@ def _solvers_main(args: Any) -> None:
             print(json.dumps({"solver": name, "error": str(error)[:300]}), flush=True)
             continue
         times, ok, first_diff = [], 0, []
-        for x0, lam_prev, psi0, plan in cases:
+        for x0, lam_prev, plan in cases:
             t0 = time.perf_counter()
             try:
-                sol = nlp(**pack(x0, lam_prev, psi0, plan))
+                sol = nlp(**pack(x0, lam_prev, plan))
                 success = bool(nlp.stats().get("success", False))
             except Exception:
                 success, sol = False, None

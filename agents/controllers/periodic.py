@@ -22,9 +22,10 @@ This module finds that orbit by direct multiple shooting on the CasADi twin of t
 * **Objective**: the mean of ``(dR / 1 km)^2`` with ``rho`` times the mean of ``(lambda - lambda_eq)^2``,
   which selects one orbit among those that hold the altitude (``rho`` small: the altitude comes first).
 * **Solver**: IPOPT with a limited-memory Hessian, from the linear steady state; the node function compiled
-  with its Jacobian as the NMPC's model is (:func:`agents.controllers.nmpc.compiled`). 112 s here on the
-  held thrust (the model already compiled), ending at IPOPT's acceptable level; the result is cached on
-  disk under the problem's hash (:data:`DEFAULT_CACHE`), so that an agent built twice solves once.
+  with its Jacobian as the NMPC's model is (:func:`agents.controllers.nmpc.compiled`). On the held thrust
+  at 25%: 7 iterations to IPOPT's tolerance, 30 s here beside two training runs (and 20 s to compile the
+  model the first time); the result is cached on disk under the problem's hash (:data:`DEFAULT_CACHE`), so
+  that an agent built twice solves once.
 
 It lives beside the controllers that use it, not in :mod:`tether_env.analysis`, because it needs CasADi and
 the NMPC's compiled-function cache.
@@ -46,7 +47,7 @@ from numpy.typing import NDArray
 from agents.controllers.nmpc import DEFAULT_CACHE, _casadi, compiled, planner_params
 from tether_env.analysis.disturbance import bulge_regulator
 from tether_env.analysis.linearize import linearize
-from tether_env.physics.params import check_range
+from tether_env.physics.params import check_integer, check_range
 from tether_env.physics.state import N_LINEAR_STATE, N_STATE, PHI, R
 
 #: The objective's weight on lambda's deviation against the altitude's (both squared, lambda unitless, the
@@ -188,12 +189,13 @@ def periodic_orbit(
     Raises
     ------
     ValueError
-        If the bulge amplitude is zero (the orbit is then the equilibrium: use the linear reference), or
-        ``lambda_weight`` is not positive.
+        If the bulge amplitude is zero (the orbit is then the equilibrium: use the linear reference),
+        ``lambda_weight`` is not positive or ``max_iterations`` not an integer in [1, 10000].
     RuntimeError
         If IPOPT does not converge (the message gives its status).
     """
     check_range("lambda_weight", lambda_weight, 0.0, low_open=True)
+    check_integer("max_iterations", max_iterations, 1, 10_000)
     amplitude = float(task.config.resolved("bulge_amplitude"))
     if amplitude <= 0.0:
         raise ValueError("bulge_amplitude = 0: there is no bulge cycle; the periodic orbit is the equilibrium")
@@ -237,7 +239,9 @@ def periodic_orbit(
                 "print_level": 0,
                 "sb": "yes",
                 "max_iter": int(max_iterations),
-                "tol": 1e-9,
+                # The dual infeasibility settles at 1e-8 to 1e-9 once the defects are closed (to 1e-11 scaled):
+                # at 1e-9 IPOPT iterated 14 more times to no change and stopped at its acceptable level.
+                "tol": 1e-8,
                 "hessian_approximation": "limited-memory",
                 "linear_solver": "mumps",
             },
@@ -278,11 +282,18 @@ def steady_oscillation_km(agent: Any, env_kwargs: dict[str, Any], orbits: float 
     """Run ``agent`` from the equilibrium itself (no offset, no perturbation, the bulge apex at longitude 0)
     for ``orbits`` orbital periods and return the altitude error over the last one: its mean and half its
     range, km, and whether the tether held (``held``: 1 or 0). What the reference leaves once every transient
-    has gone."""
+    has gone. ``orbits`` >= 1 (the last orbit is the one measured).
+
+    Raises
+    ------
+    ValueError
+        If ``orbits`` is below 1.
+    """
     import gymnasium as gym
 
     from tether_env.envs.observation import OBSERVATION_SCALE
 
+    check_range("orbits", orbits, 1.0)
     period = 2.0 * math.pi / float(agent.equilibrium.orbital_rate)
     env = gym.make(
         "AtmoTether-v0",
@@ -336,6 +347,8 @@ def main(argv: list[str] | None = None) -> None:
         "--nmpc", action="store_true", help="also nmpc_held's design with each reference (NMPCAgent(reference=...))"
     )
     args = parser.parse_args(argv)
+    if not args.orbits >= 1.0:  # before the solve, not after it
+        parser.error(f"--orbits = {args.orbits}: at least 1 (the last orbit is the one measured)")
     env_kwargs = {"thrust_law": args.thrust_law, "bulge_amplitude": args.bulge_amplitude}
     env = gym.make("AtmoTether-v0", **env_kwargs)
     task = task_of(env, "periodic")

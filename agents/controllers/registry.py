@@ -155,7 +155,7 @@ def _nmpc_held(env: gym.Env) -> Agent:
 def _nmpc_held_periodic(env: gym.Env) -> Agent:
     from agents.controllers.nmpc import HELD_THRUST_Q, NMPCAgent
 
-    return NMPCAgent(env, Q=HELD_THRUST_Q, reference="periodic")
+    return NMPCAgent(env, Q=HELD_THRUST_Q, reference="periodic", fallback="lqr")
 
 
 def _trim(env: gym.Env) -> Agent:
@@ -204,7 +204,7 @@ AGENT_SPECS: MappingProxyType[str, AgentSpec] = MappingProxyType(
             AgentSpec(
                 "nmpc_held_periodic",
                 AgentKind.PLANNER,
-                "nmpc_held with its cost about the nonlinear model's periodic orbit (needs casadi)",
+                "nmpc_held tracking the nonlinear model's periodic orbit, the LQR its fallback (needs casadi)",
                 _nmpc_held_periodic,
             ),
             AgentSpec("ppo", AgentKind.LEARNED, "PPO policy cloned from the LQR (configs/ppo.yaml)", algorithm="ppo"),

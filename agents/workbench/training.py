@@ -53,7 +53,7 @@ from agents.workbench.runner import share_cores
 from agents.workbench.settings import TrainSettings
 from agents.workbench.training_evaluation import PairedEvaluator
 from tether_env.envs.sb3 import AtmoTetherSB3VecEnv, check_seed
-from tether_env.provenance import git_commit, run_provenance
+from tether_env.provenance import run_provenance
 
 log = logging.getLogger(__name__)
 
@@ -567,7 +567,7 @@ def resume_run(
         runs.write_config(run, cfg)
         info["n_timesteps"] = cfg.n_timesteps
         info.setdefault("resumes", []).append(
-            {"command": command, "from_timesteps": ckpt.timesteps, "git_commit": git_commit()}
+            {"from_timesteps": ckpt.timesteps, **run_provenance(command)}  # the code may differ from the start's
         )
         runs.write_info(run, info)
         evaluator = _evaluator(cfg, info["seed"], own, run, info)
@@ -599,7 +599,7 @@ def _restart(
         info.pop(key, None)
     info["n_timesteps"] = cfg.n_timesteps
     info.setdefault("resumes", []).append(
-        {"command": command, "from_timesteps": 0, "restarted": "no checkpoint", "git_commit": git_commit()}
+        {"from_timesteps": 0, "restarted": "no checkpoint", **run_provenance(command)}
     )
     runs.write_info(run, info)
     clock = _Clock()
