@@ -100,33 +100,6 @@ def bulge_reference(
     return bulge_regulator(linearize(task.equilibrium) if linear_model is None else linear_model)
 
 
-def blended_steady_state(
-    periodic: BulgeReference,
-    linear: BulgeReference,
-    blend_km: float,
-    bulge_amplitude: float,
-    sin_psi: NDArray,
-    cos_psi: NDArray,
-    altitude_error_m: NDArray | float,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """``(dx (..., 7), dlambda (...))``: ``periodic``'s steady state faded into ``linear``'s as the altitude error
-    grows, all periodic at 0 and all linear from ``blend_km`` km on (``altitude_error_m`` in m, broadcast with
-    the phases). See ``LQRAgent``'s ``reference_blend_km``."""
-    dx_ss, dlam_ss = periodic.steady_state(bulge_amplitude, sin_psi, cos_psi)
-    dx_lin, dlam_lin = linear.steady_state(bulge_amplitude, sin_psi, cos_psi)
-    w = np.clip(1.0 - np.abs(np.asarray(altitude_error_m, dtype=float)) / (1e3 * blend_km), 0.0, 1.0)
-    w = np.broadcast_to(w, np.shape(dlam_ss))
-    return dx_lin + w[..., None] * (dx_ss - dx_lin), dlam_lin + w * (dlam_ss - dlam_lin)
-
-
-def check_blend(reference: str, reference_blend_km: float | None) -> None:
-    """``ValueError`` unless ``reference_blend_km`` is None or positive with ``reference == "periodic"``."""
-    if reference_blend_km is not None:
-        check_range("reference_blend_km", reference_blend_km, 0.0, low_open=True)
-        if reference != "periodic":
-            raise ValueError(f"reference_blend_km = {reference_blend_km!r} needs reference = 'periodic'")
-
-
 class LQRAgent:
     """LQR reference agent with the Stable-Baselines3 predictor interface.
 
@@ -183,7 +156,10 @@ class LQRAgent:
         task = task_of(env, "LQRAgent")
         check_range("slew_per_s", slew_per_s, 0.0, low_open=True)
         check_reference(reference)
-        check_blend(reference, reference_blend_km)
+        if reference_blend_km is not None:
+            check_range("reference_blend_km", reference_blend_km, 0.0, low_open=True)
+            if reference != "periodic":
+                raise ValueError(f"reference_blend_km = {reference_blend_km!r} needs reference = 'periodic'")
         self.equilibrium = task.equilibrium
         self.control_period_s = task.control_period_s
         self.design: SampledDesign = design_two_time_scale(
@@ -226,18 +202,22 @@ class LQRAgent:
         dlambda_ss (...))``, the periodic steady state at the observed bulge phase (blended by the altitude
         error with ``reference_blend_km``)."""
         obs = np.asarray(observation, dtype=np.float64)
-        sin_psi, cos_psi = obs[..., SIN_PSI], obs[..., COS_PSI]
+        return self.steady_state_at(obs[..., SIN_PSI], obs[..., COS_PSI], state_deviation(obs)[..., R])
+
+    def steady_state_at(
+        self, sin_psi: NDArray, cos_psi: NDArray, altitude_error_m: NDArray | float
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(dx_ss (..., 7) SI, dlambda_ss (...))`` at bulge phases given by their sines and cosines, with the
+        altitude error (m, broadcast with the phases) that the blend fades the periodic orbit by: all orbit at
+        0, all linear steady state from ``reference_blend_km`` on (without a blend, the reference itself)."""
+        dx_ss, dlam_ss = self.regulator.steady_state(self.bulge_amplitude, sin_psi, cos_psi)
         if self.reference_blend_km is None or self.linear_regulator is None:
-            return self.regulator.steady_state(self.bulge_amplitude, sin_psi, cos_psi)
-        return blended_steady_state(
-            self.regulator,
-            self.linear_regulator,
-            self.reference_blend_km,
-            self.bulge_amplitude,
-            sin_psi,
-            cos_psi,
-            state_deviation(obs)[..., R],
-        )
+            return dx_ss, dlam_ss
+        dx_lin, dlam_lin = self.linear_regulator.steady_state(self.bulge_amplitude, sin_psi, cos_psi)
+        error_km = np.abs(np.asarray(altitude_error_m, dtype=float)) / 1e3
+        w = np.clip(1.0 - error_km / self.reference_blend_km, 0.0, 1.0)
+        w = np.broadcast_to(w, np.shape(dlam_ss))
+        return dx_lin + w[..., None] * (dx_ss - dx_lin), dlam_lin + w * (dlam_ss - dlam_lin)
 
     def predict(
         self,

@@ -72,13 +72,10 @@ from agents.controllers.base import task_of
 from agents.controllers.lqr import (
     DEFAULT_Q_SLOW,
     HELD_THRUST_THETA_T_WEIGHT,
+    BulgeReference,
     LQRAgent,
-    blended_steady_state,
-    bulge_reference,
-    check_blend,
     check_reference,
 )
-from tether_env.analysis.disturbance import bulge_regulator
 from tether_env.analysis.linearize import linearize
 from tether_env.analysis.lqr import PAPER_Q, PAPER_R, zoh
 from tether_env.envs.observation import (
@@ -260,7 +257,7 @@ class NMPCAgent:
     reference_blend_km
         With ``reference="periodic"``: fade the orbit into the linear steady state by the measured altitude
         error, all linear from this error on, km (``None``: the orbit everywhere); the fallback LQR blends
-        the same way (``LQRAgent``'s ``reference_blend_km``).
+        the same way (``LQRAgent``'s ``reference_blend_km``, which validates it).
     fallback
         What a failed solve commands, one of :data:`FALLBACKS`: ``"plan"``, the previous plan shifted (the LQR
         where there is none), or ``"lqr"``, the LQR's command with the plan dropped.
@@ -299,7 +296,6 @@ class NMPCAgent:
         casadi = _casadi()
         task = task_of(env, "NMPCAgent")
         check_reference(reference)
-        check_blend(reference, reference_blend_km)
         if fallback not in FALLBACKS:
             raise ValueError(f"fallback = {fallback!r} is not one of {FALLBACKS}")
         self.fallback = fallback
@@ -332,13 +328,12 @@ class NMPCAgent:
         self.x_eq = task.x_eq.copy()
         self.bulge_amplitude = float(task.config.resolved("bulge_amplitude"))
 
-        # The reference: the bulge's periodic steady state, as the LQR's feedforward.
+        # The fallback and the initial guess, whose reference (the bulge's periodic steady state, blended or
+        # not) the cost is taken about.
+        self.lqr = LQRAgent(task, slew_per_s=slew_per_s, reference=reference, reference_blend_km=reference_blend_km)
         lm = linearize(task.equilibrium)
         self.scales = lm.S.copy()
         self.reference = reference
-        self.regulator = bulge_reference(task, reference, self.bulge_amplitude, lm)
-        self.reference_blend_km = None if reference_blend_km is None else float(reference_blend_km)
-        self.linear_regulator = None if reference_blend_km is None else bulge_regulator(lm)
         self.orbital_rate = float(self.equilibrium.orbital_rate)
 
         # Weights and the terminal cost: the discrete LQR's Riccati solution on the ZOH model.
@@ -389,8 +384,6 @@ class NMPCAgent:
         self.tension_penalty = (100.0, 10.0)
         self.attitude_penalty = (1e4, 1e5)
 
-        # The fallback and the initial guess.
-        self.lqr = LQRAgent(task, slew_per_s=slew_per_s, reference=reference, reference_blend_km=reference_blend_km)
         self._plans: dict[int, _Plan] = {}
         #: Per batch row, since its last ``episode_start``: solve times, s, and failed solves.
         self._row_times: dict[int, list[float]] = {}
@@ -399,6 +392,11 @@ class NMPCAgent:
         self.reset_stats()
 
     # --- bookkeeping --------------------------------------------------------------------------------------
+
+    @property
+    def regulator(self) -> BulgeReference:
+        """The periodic steady state the cost is taken about: the fallback LQR's (``reference``)."""
+        return self.lqr.regulator
 
     def reset_stats(self) -> None:
         """Zero the counters of :attr:`stats`."""
@@ -463,18 +461,7 @@ class NMPCAgent:
         blend, weighted by ``x0``'s altitude error over the whole horizon)."""
         t = np.arange(self.n_intervals + 1) * self.control_period_s
         psi = float(x0[PHI]) + self.orbital_rate * t
-        if self.reference_blend_km is None or self.linear_regulator is None:
-            dx, dlam = self.regulator.steady_state(self.bulge_amplitude, np.sin(psi), np.cos(psi))
-        else:
-            dx, dlam = blended_steady_state(
-                self.regulator,
-                self.linear_regulator,
-                self.reference_blend_km,
-                self.bulge_amplitude,
-                np.sin(psi),
-                np.cos(psi),
-                float(x0[R] - self.x_eq[R]),
-            )
+        dx, dlam = self.lqr.steady_state_at(np.sin(psi), np.cos(psi), float(x0[R] - self.x_eq[R]))
         return dx, self.lam_eq + dlam[:-1]
 
     # --- the plan -----------------------------------------------------------------------------------------
