@@ -15,10 +15,12 @@ import tether_env  # noqa: F401
 from agents.controllers.lqr import LQRAgent
 from agents.controllers.nmpc import NMPCAgent
 from agents.controllers.registry import AGENT_SPECS, AgentKind
-from tether_env.envs.observation import COS_PSI, N_OBS, PREVIOUS_LAMBDA, SIN_PSI
+from tether_env.envs.observation import COS_PSI, N_OBS, PREVIOUS_LAMBDA, SIN_PSI, state_deviation
 
 #: A short horizon for the tests: 6 free steps and two blocks of 2 (5 s).
 BLOCKS = (1, 1, 1, 1, 1, 1, 2, 2)
+#: The filter's on the same 5 s, every step free (as its registered agent's, ``nmpc.FILTER_BLOCKS``).
+FILTER_BLOCKS = (1,) * sum(BLOCKS)
 
 
 @pytest.fixture(scope="module")
@@ -167,6 +169,105 @@ def test_the_lqr_fallback_drops_the_plan(agent: NMPCAgent, monkeypatch):
     assert agent.stats["resets"] == 2 and 0 in agent._plans  # planned afresh
 
 
+def test_the_lqrs_command_at_a_state_is_its_command_for_that_states_observation(env: gym.Env):
+    """What the filter evaluates along its plan is the law the LQR applies to observations."""
+    lqr = LQRAgent(env)
+    rng = np.random.default_rng(4)
+    obs = np.zeros((16, N_OBS), dtype=np.float32)
+    obs[:, :7] = rng.uniform(-1.0, 1.0, size=(16, 7))
+    psi = rng.uniform(0.0, 2.0 * np.pi, size=16)
+    obs[:, SIN_PSI], obs[:, COS_PSI] = np.sin(psi), np.cos(psi)
+    lam = lqr.command_at(state_deviation(obs), obs[:, SIN_PSI], obs[:, COS_PSI])
+    np.testing.assert_allclose(lam, lqr.command(obs)[:, 0], rtol=0.0, atol=1e-6)
+    assert np.ptp(lam) > 0.1  # the states differ enough to move the command
+
+
+@pytest.fixture(scope="module")
+def lqr_filter(env: gym.Env) -> NMPCAgent:
+    return NMPCAgent(env, blocks=FILTER_BLOCKS, jit=False, cost="lqr_filter", fallback="lqr")
+
+
+def test_the_filter_is_the_lqr_where_the_constraints_hold(env: gym.Env, lqr_filter: NMPCAgent):
+    """From a 3 km start below the tension stays above 50 N (the floor: 20 N) and the probe level: over the first 60 s
+    the filter commands the LQR's own (slew-limited) action to within 1e-3 at every step, where the plain NMPC
+    departs from it by more than 0.05."""
+    lqr = LQRAgent(env)
+    worst = {}
+    for name, agent in (("filter", lqr_filter), ("regulation", NMPCAgent(env, blocks=BLOCKS, jit=False))):
+        obs, info = env.reset(seed=3, options={"altitude_offset_km": -3.0})
+        gaps = []
+        for k in range(120):
+            action, _ = agent.predict(obs, episode_start=np.array([k == 0]))
+            gaps.append(abs(float(action[0]) - float(lqr.act(obs)[0])))
+            obs, _, terminated, _, info = env.step(action)
+            assert not terminated and info["tension_N"] > 50.0
+        worst[name] = max(gaps)
+    assert worst["filter"] < 1e-3 and worst["regulation"] > 0.05, worst
+    assert lqr_filter.stats["failures"] == 0
+
+
+def test_the_filter_keeps_the_tether_taut_where_the_lqr_slackens_it():
+    """Episode 98 of the held-thrust suite starts 9.9 km below the equilibrium: the LQR's plate loop, at its
+    slew limit every step, slackens the tether 7.5 s in. The filter departs from the LQR's action by less
+    than 0.02 in lambda, keeps the tension near its 20 N floor at the worst, and holds the tether taut for the
+    whole minute."""
+    from agents.workbench.suites import suite_episodes
+
+    [spec] = [s for s in suite_episodes("orbit_held", 0) if s.index == 98]
+    env = gym.make("AtmoTether-v0", episode_duration_s=60.0, **spec.env_kwargs)
+    lqr = LQRAgent(env)
+    obs, info = env.reset(seed=spec.seed, options=dict(spec.options))
+    steps, terminated = 0, False
+    while not terminated and steps < 120:
+        obs, _, terminated, _, info = env.step(lqr.act(obs))
+        steps += 1
+    assert terminated and info["termination"] == "slack_tether" and steps < 20
+
+    lqr_filter = NMPCAgent(env, blocks=FILTER_BLOCKS, jit=False, cost="lqr_filter", fallback="lqr")
+    obs, info = env.reset(seed=spec.seed, options=dict(spec.options))
+    gaps, tensions = [], []
+    for k in range(120):
+        action, _ = lqr_filter.predict(obs, episode_start=np.array([k == 0]))
+        gaps.append(abs(float(action[0]) - float(lqr.act(obs)[0])))
+        obs, _, terminated, truncated, info = env.step(action)
+        tensions.append(info["tension_N"])
+        assert not terminated, (k, info["termination"])
+    assert truncated and min(tensions) > 15.0
+    assert 1e-3 < max(gaps) < 0.02
+    assert lqr_filter.stats["failures"] == 0
+
+
+def test_a_tension_ceiling_keeps_the_recovery_within_the_tethers_strength():
+    """The nominal suite's first episode: in its first minute the LQR pulls the tether to 951 N, past the
+    Kevlar's 707 N; the filter with that strength as its ceiling keeps it there (to 1%) and ends the minute
+    within 0.2 km of the LQR's altitude error."""
+    from agents.workbench.suites import suite_episodes
+    from tether_env.physics.params import TETHER_STRENGTH_N
+
+    spec = suite_episodes("nominal", 0)[0]
+    env = gym.make("AtmoTether-v0", episode_duration_s=60.0, **spec.env_kwargs)
+    capped = NMPCAgent(env, blocks=FILTER_BLOCKS, jit=False, cost="lqr_filter", tension_ceiling_N=TETHER_STRENGTH_N)
+    peak, error = {}, {}
+    for name, agent in (("lqr", LQRAgent(env)), ("capped", capped)):
+        obs, info = env.reset(seed=spec.seed, options=dict(spec.options))
+        tensions = []
+        for k in range(120):
+            action, _ = agent.predict(obs, episode_start=np.array([k == 0]))
+            obs, _, terminated, _, info = env.step(action)
+            tensions.append(info["tension_N"])
+            assert not terminated
+        peak[name], error[name] = max(tensions), info["altitude_error_km"]
+    assert peak["lqr"] > 1.2 * TETHER_STRENGTH_N and peak["capped"] < 1.01 * TETHER_STRENGTH_N, peak
+    assert abs(error["capped"] - error["lqr"]) < 0.2, error
+
+
+def test_the_full_nlp_is_built_for_the_regulation_cost_only(lqr_filter: NMPCAgent):
+    from agents.controllers.nmpc import build_nlp
+
+    with pytest.raises(ValueError, match=r"agent.cost = 'lqr_filter': build_nlp builds the 'regulation' cost only"):
+        build_nlp(lqr_filter, "ipopt")
+
+
 def test_a_new_episode_is_detected_without_episode_start(agent: NMPCAgent):
     agent.reset_stats()
     obs = _equilibrium_obs(agent.lam_eq)
@@ -186,6 +287,7 @@ def test_a_new_episode_is_detected_without_episode_start(agent: NMPCAgent):
         ({"slew_per_s": "fast"}, r"slew_per_s = 'fast'"),
         ({"R": -1.0}, r"R = -1.*\(0, inf\)"),
         ({"tension_floor_N": -5.0}, r"tension_floor_N = -5.*\[0, inf\)"),
+        ({"tension_ceiling_N": 10.0}, r"tension_ceiling_N = 10.0 is outside the allowed range \(20, inf\)"),
         ({"attitude_bound_rad": 2.0}, r"attitude_bound_rad = 2.*\(0, 1.5708\]"),
         ({"blocks": ()}, r"blocks = \(\).*>= 1"),
         ({"blocks": (1, 0)}, r"blocks = \(1, 0\).*>= 1"),
@@ -195,6 +297,7 @@ def test_a_new_episode_is_detected_without_episode_start(agent: NMPCAgent):
         ({"qp_solver": "cplex"}, r"qp_solver = 'cplex' is not one of \('daqp'"),
         ({"jit": "yes"}, r"jit = 'yes' must be True, False or 'auto'"),
         ({"fallback": "none"}, r"fallback = 'none' is not one of \('plan', 'lqr'\)"),
+        ({"cost": "lqr"}, r"cost = 'lqr' is not one of \('regulation', 'lqr_filter'\)"),
         ({"Q": (1.0, 2.0)}, r"Q = \[1.0, 2.0\] must be 7 finite weights"),
     ],
 )

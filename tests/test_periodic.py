@@ -135,6 +135,8 @@ def test_registered_as_designed_lqrs_and_a_planner_tracking_the_orbit(orbit: Per
         ("lqr_periodic", AgentKind.DESIGNED),
         ("lqr_held_periodic", AgentKind.DESIGNED),
         ("nmpc_held_periodic", AgentKind.PLANNER),
+        ("nmpc_filter", AgentKind.PLANNER),
+        ("nmpc_filter_strength", AgentKind.PLANNER),
     ):
         spec = AGENT_SPECS[name]
         assert spec.kind is kind and not spec.shippable
@@ -145,6 +147,17 @@ def test_registered_as_designed_lqrs_and_a_planner_tracking_the_orbit(orbit: Per
     held, held_periodic = AGENT_SPECS["lqr_held"].build(env), AGENT_SPECS["lqr_held_periodic"].build(env)
     np.testing.assert_array_equal(held_periodic.design.K_slow, held.design.K_slow)  # only the reference differs
     assert held_periodic.reference == "periodic" and held.reference == "linear"
+    # The filter follows lqr_held_periodic's law itself, every step of its horizon free.
+    lqr_filter = AGENT_SPECS["nmpc_filter"].build(env)
+    assert lqr_filter.cost == "lqr_filter" and lqr_filter.fallback == "lqr" and set(lqr_filter.blocks) == {1}
+    np.testing.assert_array_equal(lqr_filter.lqr.design.K_slow, held_periodic.design.K_slow)
+    assert lqr_filter.lqr.reference_blend_km == held_periodic.reference_blend_km == PERIODIC_BLEND_KM
+    obs = np.zeros((5, N_OBS))
+    obs[:, R] = np.linspace(-0.5, 0.5, 5)
+    obs[:, SIN_PSI], obs[:, COS_PSI] = np.sin(np.arange(5.0)), np.cos(np.arange(5.0))
+    np.testing.assert_array_equal(lqr_filter.lqr.command(obs), held_periodic.command(obs))
+    assert lqr_filter.tension_ceiling_N is None
+    assert AGENT_SPECS["nmpc_filter_strength"].build(env).tension_ceiling_N == pytest.approx(707.0, abs=0.5)
 
 
 def test_the_blend_is_the_orbit_at_the_equilibrium_and_the_linear_steady_state_far_from_it(orbit: PeriodicOrbit):

@@ -193,9 +193,18 @@ class LQRAgent:
     def command(self, observation: NDArray) -> NDArray[np.float32]:
         """The control law's lambda before the slew limit, saturated to [-1, 1], (..., 1)."""
         obs = np.asarray(observation, dtype=np.float64)
-        dx_ss, dlam_ss = self.steady_state(obs)
-        lam = self.equilibrium.lam + dlam_ss + self.design.delta_lambda(state_deviation(obs) - dx_ss)
-        return np.clip(lam, -1.0, 1.0)[..., None].astype(np.float32)
+        lam = self.command_at(state_deviation(obs), obs[..., SIN_PSI], obs[..., COS_PSI])
+        return lam[..., None].astype(np.float32)
+
+    def command_at(self, dx: NDArray, sin_psi: NDArray, cos_psi: NDArray) -> NDArray[np.float64]:
+        """The control law's lambda (...), saturated to [-1, 1], before the slew limit, for SI state deviations
+        ``dx`` (..., 7) from the equilibrium at bulge phases given by their sines and cosines (...): what
+        :meth:`command` gives for the observation of that state, as a function a planner can evaluate along
+        its predicted states."""
+        dx = np.asarray(dx, dtype=np.float64)
+        dx_ss, dlam_ss = self.steady_state_at(sin_psi, cos_psi, dx[..., R])
+        lam = self.equilibrium.lam + dlam_ss + self.design.delta_lambda(dx - dx_ss)
+        return np.clip(lam, -1.0, 1.0)
 
     def steady_state(self, observation: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The reference the law regulates about at observations (..., 10): ``(dx_ss (..., 7) SI,

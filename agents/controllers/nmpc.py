@@ -22,7 +22,11 @@ Formulation (the measurements behind each choice are in ``docs/nmpc.md``):
   weighted by ``Q`` (default the LQR's slow weights, theta_t raised to 300, and the paper's on the plate),
   plus ``R (lambda - lambda_ss)^2``; the terminal cost ``dx_N' P dx_N`` with ``P`` the discrete Riccati
   solution of the same weights on the ZOH model at the control period (the infinite-horizon cost of the
-  discrete LQR, so the horizon's tail is that LQR's cost-to-go).
+  discrete LQR, so the horizon's tail is that LQR's cost-to-go). Or, with ``cost="lqr_filter"``, a predictive
+  safety filter on the fallback LQR: ``R (lambda_k - a_k)^2`` on every interval, ``a_k`` the LQR's action
+  (slew-limited) at the plan's predicted state, so that the LQR's own closed loop costs nothing and the plan
+  leaves it only where the constraints below would break (``nmpc_filter``: ``lqr_held_periodic`` filtered,
+  every interval free; docs/nmpc.md).
 * **Constraints**: lambda in [-1, 1]; the slew limit ``slew_per_s`` (0.05 per 0.5 s step, from the previous
   lambda the observation carries, and between consecutive blocks); the tether tension at the end of every
   interval above ``tension_floor_N`` and ``|theta_p| <= attitude_bound_rad`` at every node, both soft (one
@@ -112,8 +116,16 @@ HELD_THRUST_Q = (
 )
 #: What a failed solve falls back on: the previous plan shifted (the LQR where there is none), or the LQR.
 FALLBACKS = ("plan", "lqr")
+#: What the planner minimises: the states' deviation from the periodic steady state with the Riccati tail
+#: (``"regulation"``), or the commands' deviation from the fallback LQR's law along the predicted states, the
+#: LQR made to respect the constraints (``"lqr_filter"``, a predictive safety filter).
+COSTS = ("regulation", "lqr_filter")
 #: Default move blocking: the intervals each free lambda value holds (20 intervals of 0.5 s, 12 values).
 DEFAULT_BLOCKS = (1, 1, 1, 1, 1, 1, 1, 1, 2, 2, 4, 4)
+#: The filter's horizon (``cost="lqr_filter"``): the same 20 intervals, each free, so that the LQR's own closed
+#: loop, whose plate loop moves lambda every period, is a plan (blocked, the tail cannot follow it, and the
+#: plate the blocks leave undamped predicts tension and attitude violations that are not there).
+FILTER_BLOCKS = (1,) * sum(DEFAULT_BLOCKS)
 #: The QP solvers the agent accepts (CasADi conic plugins that take a dense QP).
 QP_SOLVERS = ("daqp", "qpoases", "osqp", "qrqp")
 #: Where compiled model functions are cached (``jit=True``): ``$ATMOTETHER_NMPC_CACHE`` or this.
@@ -240,6 +252,10 @@ class NMPCAgent:
         Largest change of lambda per second, > 0 (the LQR's 0.1).
     tension_floor_N
         Soft lower bound on the tether tension at the end of each interval, N, >= 0.
+    tension_ceiling_N
+        Soft upper bound on the same tension, N, above ``tension_floor_N`` (``None``: none); the floor's slack
+        measures the worst violation of either (Kevlar 49 breaks at 707 N on this tether,
+        :data:`tether_env.physics.params.TETHER_STRENGTH_N`).
     attitude_bound_rad
         Soft bound on |theta_p| at every node, rad, in (0, pi/2].
     sqp_iterations, start_iterations
@@ -261,6 +277,15 @@ class NMPCAgent:
     fallback
         What a failed solve commands, one of :data:`FALLBACKS`: ``"plan"``, the previous plan shifted (the LQR
         where there is none), or ``"lqr"``, the LQR's command with the plan dropped.
+    cost
+        What the plan minimises, one of :data:`COSTS`: ``"regulation"``, the stage cost ``Q``, ``R`` about the
+        periodic steady state and the Riccati tail; or ``"lqr_filter"``, ``R`` times the squared difference
+        between the plan's lambda and the fallback LQR's command at the plan's predicted state on every
+        interval (``Q`` unused): the LQR's closed loop wherever it keeps the soft constraints, the nearest
+        plan that keeps them where it would not.
+    lqr_Q_slow
+        The fallback LQR's slow weights (``LQRAgent``'s ``Q_slow``, which validates them): the initial guess,
+        the fallback, and with ``cost="lqr_filter"`` the law the plan follows.
 
     Attributes
     ----------
@@ -283,6 +308,7 @@ class NMPCAgent:
         R: float = PAPER_R,
         slew_per_s: float = 0.1,
         tension_floor_N: float = 20.0,
+        tension_ceiling_N: float | None = None,
         attitude_bound_rad: float = 1.2,
         sqp_iterations: int = 1,
         start_iterations: int = 5,
@@ -292,6 +318,8 @@ class NMPCAgent:
         reference: str = "linear",
         reference_blend_km: float | None = None,
         fallback: str = "plan",
+        cost: str = "regulation",
+        lqr_Q_slow: Sequence[float] = DEFAULT_Q_SLOW,
     ) -> None:
         casadi = _casadi()
         task = task_of(env, "NMPCAgent")
@@ -299,6 +327,9 @@ class NMPCAgent:
         if fallback not in FALLBACKS:
             raise ValueError(f"fallback = {fallback!r} is not one of {FALLBACKS}")
         self.fallback = fallback
+        if cost not in COSTS:
+            raise ValueError(f"cost = {cost!r} is not one of {COSTS}")
+        self.cost = cost
         self.blocks = _check_blocks(blocks)
         Q = np.asarray(Q, dtype=float)
         if Q.shape != (N_LINEAR_STATE,) or not np.all(np.isfinite(Q)) or np.any(Q < 0):
@@ -306,6 +337,8 @@ class NMPCAgent:
         check_range("R", R, 0.0, low_open=True)
         check_range("slew_per_s", slew_per_s, 0.0, low_open=True)
         check_range("tension_floor_N", tension_floor_N, 0.0)
+        if tension_ceiling_N is not None:
+            check_range("tension_ceiling_N", tension_ceiling_N, float(tension_floor_N), low_open=True)
         check_range("attitude_bound_rad", attitude_bound_rad, 0.0, math.pi / 2, low_open=True)
         check_integer("sqp_iterations", sqp_iterations, 1, 50)
         check_integer("start_iterations", start_iterations, 1, 50)
@@ -321,6 +354,7 @@ class NMPCAgent:
         self.control_period_s = float(task.control_period_s)
         self.max_step = float(slew_per_s) * self.control_period_s
         self.tension_floor_N = float(tension_floor_N)
+        self.tension_ceiling_N = None if tension_ceiling_N is None else float(tension_ceiling_N)
         self.attitude_bound_rad = float(attitude_bound_rad)
         self.qp_solver = qp_solver
         self.observation_space = task.observation_space
@@ -330,7 +364,13 @@ class NMPCAgent:
 
         # The fallback and the initial guess, whose reference (the bulge's periodic steady state, blended or
         # not) the cost is taken about.
-        self.lqr = LQRAgent(task, slew_per_s=slew_per_s, reference=reference, reference_blend_km=reference_blend_km)
+        self.lqr = LQRAgent(
+            task,
+            Q_slow=lqr_Q_slow,
+            slew_per_s=slew_per_s,
+            reference=reference,
+            reference_blend_km=reference_blend_km,
+        )
         lm = linearize(task.equilibrium)
         self.scales = lm.S.copy()
         self.reference = reference
@@ -366,6 +406,8 @@ class NMPCAgent:
         # The condensed QP: variables [dlam (n_u), s_tension, s_attitude].
         n_z = self.n_u + 2
         n_rows = self.n_u + self.n_intervals + 2 * self.n_intervals
+        if self.tension_ceiling_N is not None:
+            n_rows += self.n_intervals
         self._n_z, self._n_rows = n_z, n_rows
         qp_opts: dict[str, Any] = {"error_on_fail": False}
         if qp_solver == "qrqp":
@@ -506,6 +548,55 @@ class NMPCAgent:
         z = np.asarray(sol["x"]).ravel()
         return z, bool(self._qp.stats().get("success", False))
 
+    def _regulation_cost(
+        self, x0: NDArray, xbar: NDArray, c: NDArray, M: NDArray, u_int: NDArray, lam_prev: float
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Hessian (n_u, n_u) and gradient (n_u,) in the blocked steps of the regulation cost: ``Q`` on the
+        nodes' deviation from the periodic steady state (``P`` on the last), ``R`` on lambda's from its own."""
+        N, n_u = self.n_intervals, self.n_u
+        dx_ref, lam_ref = self._reference(x0)
+        W = 1.0 / self.scales
+        e0 = (xbar[1:, :N_LINEAR_STATE] + c[1:, :N_LINEAR_STATE] - self.x_eq[:N_LINEAR_STATE] - dx_ref[1:]) * W
+        Me = M[1:, :N_LINEAR_STATE, :] * W[None, :, None]  # (N, 7, n_u)
+        weights = np.repeat(self.Q[None], N, axis=0)
+        weights[-1] = self.P
+        QM = np.einsum("kij,kjn->kin", weights, Me)
+        H = np.einsum("kim,kin->mn", Me, QM)
+        g = np.einsum("ki,kin->n", e0, QM)
+        # Lambda cost: R (ubar + dlam - lam_ref)^2 on every interval.
+        H += np.diag(self.R * np.asarray(self.blocks, dtype=float))
+        g += self.R * np.bincount(self.block_of, weights=u_int - lam_ref, minlength=n_u)
+        return 2.0 * H, 2.0 * g
+
+    def _filter_cost(
+        self, x0: NDArray, xbar: NDArray, c: NDArray, M: NDArray, u_int: NDArray, lam_prev: float
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Hessian (n_u, n_u) and gradient (n_u,) in the blocked steps of the filter cost ``R sum_k (lambda_k -
+        a_k)^2`` over the intervals, ``a_k`` the LQR's action at the predicted node: its command slew-limited
+        from the interval before (so that its own closed loop costs nothing), linearised at the plan (the
+        command by central differences, which see its saturation and its blend)."""
+        N = self.n_intervals
+        psi = float(x0[PHI]) + self.orbital_rate * np.arange(N) * self.control_period_s
+        dx = xbar[:N, :N_LINEAR_STATE] + c[:N, :N_LINEAR_STATE] - self.x_eq[:N_LINEAR_STATE]  # (N, 7)
+        h = 1e-6 * self.scales
+        probes = dx[:, None, :] + np.concatenate([np.diag(h), -np.diag(h)])[None]  # (N, 14, 7)
+        sin_p, cos_p = (np.broadcast_to(f(psi)[:, None], probes.shape[:2]) for f in (np.sin, np.cos))
+        lam_lqr = self.lqr.command_at(dx, np.sin(psi), np.cos(psi))
+        probed = self.lqr.command_at(probes, sin_p, cos_p)
+        gain = (probed[:, :N_LINEAR_STATE] - probed[:, N_LINEAR_STATE:]) / (2.0 * h)  # d lqr / d x_k, (N, 7)
+        d_action = np.einsum("ki,kin->kn", gain, M[:N, :N_LINEAR_STATE, :])  # d a_k / d dlam, (N, n_u)
+        before = np.concatenate([[lam_prev], u_int[:-1]])
+        action = np.clip(lam_lqr, before - self.max_step, before + self.max_step)
+        # Where the slew limit sets the action, it follows the interval before (lam_prev is given).
+        held = np.flatnonzero(action != lam_lqr)
+        d_action[held] = 0.0
+        held = held[held > 0]
+        d_action[held, self.block_of[held - 1]] = 1.0
+        L = -d_action
+        L[np.arange(N), self.block_of] += 1.0
+        r0 = u_int - action
+        return 2.0 * self.R * (L.T @ L), 2.0 * self.R * (L.T @ r0)
+
     def _iterate(self, plan: _Plan, x0: NDArray[np.float64], lam_prev: float) -> tuple[_Plan, bool]:
         """One Gauss-Newton SQP iteration of the multiple-shooting problem at ``plan``; ``(new plan, ok)``."""
         N, n_u = self.n_intervals, self.n_u
@@ -530,31 +621,18 @@ class NMPCAgent:
             M[k + 1] = A[k] @ M[k]
             M[k + 1, :, self.block_of[k]] += B[k]
 
-        dx_ref, lam_ref = self._reference(x0)
-        W = 1.0 / self.scales
-        e0 = (xbar[1:, :N_LINEAR_STATE] + c[1:, :N_LINEAR_STATE] - self.x_eq[:N_LINEAR_STATE] - dx_ref[1:]) * W
-        Me = M[1:, :N_LINEAR_STATE, :] * W[None, :, None]  # (N, 7, n_u)
-        weights = np.repeat(self.Q[None], N, axis=0)
-        weights[-1] = self.P
-        QM = np.einsum("kij,kjn->kin", weights, Me)
         n_z = self._n_z
         H = np.zeros((n_z, n_z))
         g = np.zeros(n_z)
-        H[:n_u, :n_u] = np.einsum("kim,kin->mn", Me, QM)
-        g[:n_u] = np.einsum("ki,kin->n", e0, QM)
-        # Lambda cost: R (ubar + dlam - lam_ref)^2 on every interval.
-        counts = np.asarray(self.blocks, dtype=float)
-        H[:n_u, :n_u] += np.diag(self.R * counts)
-        g[:n_u] += self.R * np.bincount(self.block_of, weights=u_int - lam_ref, minlength=n_u)
-        H *= 2.0
-        g *= 2.0
+        cost = self._regulation_cost if self.cost == "regulation" else self._filter_cost
+        H[:n_u, :n_u], g[:n_u] = cost(x0, xbar, c, M, u_int, lam_prev)
         lin_t, quad_t = self.tension_penalty
         lin_a, quad_a = self.attitude_penalty
         H[n_u, n_u] = 2.0 * quad_t
         H[n_u + 1, n_u + 1] = 2.0 * quad_a
         g[n_u], g[n_u + 1] = lin_t, lin_a
 
-        # Rows: slew (n_u), tension (N), attitude (2 N).
+        # Rows: slew (n_u), tension (N), attitude (2 N), and with a ceiling the tension again (N).
         rows = np.zeros((self._n_rows, n_z))
         lba = np.full(self._n_rows, -np.inf)
         uba = np.full(self._n_rows, np.inf)
@@ -579,6 +657,11 @@ class NMPCAgent:
         rows[r2 : r2 + N, :n_u] = M[1:, THETA_P, :]
         rows[r2 : r2 + N, n_u + 1] = -1.0
         uba[r2 : r2 + N] = self.attitude_bound_rad - theta
+        if self.tension_ceiling_N is not None:  # the tension's rows again, bounded above by the same slack
+            r3 = r2 + N
+            rows[r3 : r3 + N, :n_u] = rows[r0 : r0 + N, :n_u]
+            rows[r3 : r3 + N, n_u] = -1.0
+            uba[r3 : r3 + N] = self.tension_ceiling_N - T - np.einsum("ki,ki->k", Tx, c[:-1])
         lbx = np.concatenate([-1.0 - ubar, [0.0, 0.0]])
         ubx = np.concatenate([1.0 - ubar, [np.inf, np.inf]])
         z0 = np.zeros(n_z)
@@ -679,7 +762,14 @@ def build_nlp(agent: NMPCAgent, solver: str, options: dict[str, Any] | None = No
 
     Returns ``(solver, pack)``: the nlpsol and ``pack(x0, lam_prev, plan)``, the keyword arguments
     of a call warm-started from ``plan``.
+
+    Raises
+    ------
+    ValueError
+        For an agent whose ``cost`` is not ``"regulation"`` (the filter's cost is not built here).
     """
+    if agent.cost != "regulation":
+        raise ValueError(f"agent.cost = {agent.cost!r}: build_nlp builds the 'regulation' cost only")
     casadi = _casadi()
     from tether_env.physics import symbolic
 
@@ -740,9 +830,11 @@ def build_nlp(agent: NMPCAgent, solver: str, options: dict[str, Any] | None = No
 
 
 __all__ = [
+    "COSTS",
     "DEFAULT_BLOCKS",
     "DEFAULT_Q",
     "FALLBACKS",
+    "FILTER_BLOCKS",
     "QP_SOLVERS",
     "NMPCAgent",
     "build_nlp",

@@ -158,6 +158,28 @@ def _nmpc_held_periodic(env: gym.Env) -> Agent:
     return NMPCAgent(env, Q=HELD_THRUST_Q, reference="periodic", fallback="lqr")
 
 
+def _nmpc_filter(env: gym.Env, tension_ceiling_N: float | None = None) -> Agent:
+    from agents.controllers.lqr import HELD_THRUST_Q_SLOW, PERIODIC_BLEND_KM
+    from agents.controllers.nmpc import FILTER_BLOCKS, NMPCAgent
+
+    return NMPCAgent(
+        env,
+        blocks=FILTER_BLOCKS,
+        cost="lqr_filter",
+        lqr_Q_slow=HELD_THRUST_Q_SLOW,
+        reference="periodic",
+        reference_blend_km=PERIODIC_BLEND_KM,
+        fallback="lqr",
+        tension_ceiling_N=tension_ceiling_N,
+    )
+
+
+def _nmpc_filter_strength(env: gym.Env) -> Agent:
+    from tether_env.physics.params import TETHER_STRENGTH_N
+
+    return _nmpc_filter(env, tension_ceiling_N=TETHER_STRENGTH_N)
+
+
 def _trim(env: gym.Env) -> Agent:
     from agents.controllers.trim import TrimAgent
 
@@ -206,6 +228,18 @@ AGENT_SPECS: MappingProxyType[str, AgentSpec] = MappingProxyType(
                 AgentKind.PLANNER,
                 "nmpc_held tracking the nonlinear model's periodic orbit, the LQR its fallback (needs casadi)",
                 _nmpc_held_periodic,
+            ),
+            AgentSpec(
+                "nmpc_filter",
+                AgentKind.PLANNER,
+                "lqr_held_periodic under the NMPC's constraints: a predictive safety filter (needs casadi)",
+                _nmpc_filter,
+            ),
+            AgentSpec(
+                "nmpc_filter_strength",
+                AgentKind.PLANNER,
+                "nmpc_filter with the tether's strength (707 N) as a ceiling on its tension (needs casadi)",
+                _nmpc_filter_strength,
             ),
             AgentSpec("ppo", AgentKind.LEARNED, "PPO policy cloned from the LQR (configs/ppo.yaml)", algorithm="ppo"),
             AgentSpec(
