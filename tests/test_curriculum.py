@@ -1,6 +1,8 @@
 """The training curriculum: its config, the batch's start distribution, promotions and resume."""
 
 import json
+import logging
+import re
 from pathlib import Path
 
 import numpy as np
@@ -109,3 +111,24 @@ def test_the_curriculum_promotes_and_a_resume_returns_to_the_checkpoints_stage(t
     train.main(["--resume", str(run), "--timesteps", "1536", "--no-progress"])
     assert runs.read_promotions(run) == promotions
     assert json.loads((run / "run.json").read_text())["resumes"][0]["from_timesteps"] == 1024
+
+
+def test_a_stage_that_does_not_promote_reports_its_progress(tmp_path, caplog) -> None:
+    # The window outlasts the run, so stage 0 never promotes; its 2-step episodes all hold to the time limit.
+    raw = yaml.safe_load(Path("configs/ppo_scratch.yaml").read_text())
+    raw[ENV].update(n_envs=4, n_steps=128, batch_size=256, n_epochs=1, env_kwargs={"episode_duration_s": 100.0})
+    raw[ENV]["vec_env_wrapper"] = []
+    raw["curriculum"] = {"promote_at": 0.5, "window": 10**6, "stages": [{"episode_duration_s": 1.0}]}
+    path = tmp_path / "ppo_curriculum.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    argv = ["--config", str(path), "--out", str(tmp_path / "runs"), "--timesteps", "512", "--no-progress"]
+    with caplog.at_level(logging.INFO, logger="agents.workbench.curriculum"):
+        run = train.main([*argv, "--eval-freq", "512", "--eval-episodes", "2", "--checkpoint-freq", "512"])
+    assert runs.read_promotions(run) == []
+    reports = [r.getMessage() for r in caplog.records if "episodes held" in r.getMessage()]
+    # One line in 512 steps (a line per REPORT_EVERY), after the first rollout's 4 x 128 steps.
+    assert len(reports) == 1
+    assert re.fullmatch(
+        r"curriculum stage 0 of 1 at 512 steps: \d+% of the last \d+ episodes held \(promotion at 50% of 1000000\)",
+        reports[0],
+    )

@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import yaml
@@ -615,6 +616,20 @@ def test_tiny_training_run_saves_loads_and_predicts(tmp_path, algorithm):
     assert np.array_equal(action, direct)
 
 
+def test_the_best_model_is_a_model_folder_of_its_own(ppo_run):
+    best = ppo_run / "best"
+    folder = model_folder.read_model_folder(best)  # its manifest vouches for its files
+    assert folder.algorithm == "ppo" and folder.config.raw == model_folder.read_model_folder(ppo_run).config.raw
+    scored = json.loads((best / "best.json").read_text())
+    returns = {t: float(mean) for t, _, mean in _curve(ppo_run)}
+    assert scored["mean_return"] == pytest.approx(max(returns.values()))
+    assert returns[scored["timesteps"]] == pytest.approx(scored["mean_return"])
+    agent = SB3Agent(best)
+    obs, _ = gym.make("AtmoTether-v0").reset(seed=0)
+    action, _ = agent.predict(obs)
+    assert action.shape == (1,) and abs(float(action[0])) <= 1.0
+
+
 def test_the_budget_is_kept_to_within_a_rollout_and_the_curve_always_written(tmp_path):
     """1100 steps of 512-step rollouts: 1024 (SB3 alone would go on to 1536); an evaluation frequency beyond
     the budget still gives one evaluation, at the end."""
@@ -658,11 +673,11 @@ def test_resume_keeps_the_best_model_unless_a_new_evaluation_beats_it(tmp_path, 
     run = _copy(ppo_run, tmp_path)
     best = run / "best" / "best.json"
     best.write_text(json.dumps({"timesteps": 1024, "mean_return": stored}))
-    model = (run / "best" / "best_model.zip").read_bytes()
+    model = (run / "best" / "model.zip").read_bytes()
     train.main(["--resume", str(run), "--timesteps", "2048", "--no-progress"])
     if stored > 0:
         assert json.loads(best.read_text())["mean_return"] == stored
-        assert (run / "best" / "best_model.zip").read_bytes() == model
+        assert (run / "best" / "model.zip").read_bytes() == model
     else:
         assert json.loads(best.read_text())["timesteps"] > 1024
 

@@ -33,6 +33,9 @@ from tether_env.envs.sb3 import AtmoTetherSB3VecEnv
 
 log = logging.getLogger(__name__)
 
+#: Steps between the log's lines on the current stage's progress.
+REPORT_EVERY = 1_000_000
+
 
 def tether_vec_env(venv: VecEnv) -> AtmoTetherSB3VecEnv:
     """The batched environments under ``venv``'s wrappers (``VecNormalize``, ``VecMonitor``, shaping)."""
@@ -62,6 +65,7 @@ class Curriculum(BaseCallback):
         self.config, self.run, self.elapsed = config, run, elapsed
         self.outcomes: deque[bool] = deque(maxlen=config.window)
         self.stage = 0
+        self._next_report = 0
 
     @property
     def final(self) -> int:
@@ -85,6 +89,34 @@ class Curriculum(BaseCallback):
             self.final,
             kwargs or "the config's own distribution",
         )
+
+    def held_share(self) -> float:
+        """The share of the stage's last episodes (up to ``window``) that held to the time limit (NaN before
+        one has ended)."""
+        return float(np.mean(self.outcomes)) if self.outcomes else float("nan")
+
+    def _on_rollout_end(self) -> None:
+        # So that a person can follow a stage that takes millions of steps: TensorBoard every rollout, the log
+        # every REPORT_EVERY steps.
+        self.logger.record("curriculum/stage", self.stage)
+        if self.outcomes:
+            self.logger.record("curriculum/held_share", self.held_share())
+        if self.stage < self.final and self.model.num_timesteps >= self._next_report:
+            self._next_report = self.model.num_timesteps + REPORT_EVERY
+            held = (
+                f"{100 * self.held_share():.0f}% of the last {len(self.outcomes)} episodes held"
+                if self.outcomes
+                else "no episode of the stage has ended yet"
+            )
+            log.info(
+                "curriculum stage %d of %d at %d steps: %s (promotion at %.0f%% of %d)",
+                self.stage,
+                self.final,
+                self.model.num_timesteps,
+                held,
+                100 * self.config.promote_at,
+                self.config.window,
+            )
 
     def _on_step(self) -> bool:
         dones, infos = self.locals["dones"], self.locals["infos"]

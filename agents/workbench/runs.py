@@ -13,7 +13,9 @@ A run folder (``runs/ppo_s1``, made by :mod:`agents.workbench.training`)::
                             (agents/controllers/manifest.py)
     learning_curve.csv      timesteps, wall_s, mean_eval_return, std_eval_return: one row per evaluation
     eval/evaluations.npz    every evaluation: SB3's keys (timesteps, results, ep_lengths) and wall_s
-    best/                   best_model.zip, normalization.npz and best.json (its timesteps, mean return)
+    best/                   the best evaluation's model as a model folder (model.zip, normalization.npz,
+                            config.yaml, run.json, manifest.json) and best.json (its timesteps, mean return);
+                            runs of earlier versions kept best_model.zip there instead
     checkpoints/            model_<N>.zip, normalization_<N>.npz, replay_buffer_<N>.pkl (off-policy), and
                             checkpoint_<N>.json, written last, which marks checkpoint N complete
     tb/                     TensorBoard logs
@@ -65,7 +67,6 @@ log = logging.getLogger(__name__)
 LOCK = ".lock"
 EVALUATIONS = Path("eval") / "evaluations.npz"
 BEST = "best"
-BEST_MODEL = "best_model.zip"
 BEST_INFO = "best.json"
 CHECKPOINTS = "checkpoints"
 TENSORBOARD = "tb"
@@ -240,9 +241,14 @@ def save_final(model: Any, run: Path) -> None:
 
 
 def save_best(model: Any, run: Path, timesteps: int, mean_return: float) -> None:
-    """``best/``: the model, its statistics, and ``best.json`` (written last) with its score."""
+    """``best/``: the model, its statistics, the run's config and ``run.json``, its manifest, and ``best.json``
+    (written last) with its score: a model folder of its own, which ``atmotether evaluate --agents
+    best=RUN/best`` plays as the final model is played."""
     folder = run / BEST
-    _save_model(model, folder, BEST_MODEL, NORMALIZATION)
+    _save_model(model, folder, MODEL, NORMALIZATION)
+    for name in (CONFIG, INFO):
+        write_text(folder / name, (run / name).read_text())
+    write_manifest(folder, _algorithm_name(model))
     write_text(folder / BEST_INFO, json.dumps({"timesteps": int(timesteps), "mean_return": float(mean_return)}))
 
 
