@@ -584,23 +584,29 @@ class CurriculumConfig:
     """A training curriculum: the start distribution widened in stages as the agent learns.
 
     Training begins on ``stages[0]``; the agent moves to the next stage when at least ``promote_at`` of the
-    last ``window`` training episodes of its stage reached the stage's time limit, and from the last listed
-    stage to the config's own ``env_kwargs``, where it stays. Evaluations always use the config's own
-    distribution, so the learning curve measures the task, not the stage.
+    last ``window`` training episodes of its stage held (reached the stage's time limit, and with
+    ``settled_km`` ended within that distance of the target altitude), and from the last listed stage to the
+    config's own ``env_kwargs``, where it stays. Evaluations always use the config's own distribution, so the
+    learning curve measures the task, not the stage.
 
     Parameters
     ----------
     stages
         Each a mapping of :data:`STAGE_KEYS` to values, applied over the config's ``env_kwargs`` (>= 1 stage).
     promote_at
-        The share of successful episodes that promotes, (0, 1].
+        The share of held episodes that promotes, (0, 1].
     window
         How many of the stage's latest training episodes are counted (>= 1); a stage lasts at least that many.
+    settled_km
+        None: an episode holds when it reaches its time limit. A distance > 0, km: it must also end within it
+        of the target altitude (the evaluation's success counts 1 km), so that a policy which only survives
+        a short stage, drifting off the target, is not promoted to a longer one.
     """
 
     stages: tuple[dict[str, Any], ...]
     promote_at: float = 0.8
     window: int = 64
+    settled_km: float | None = None
 
     @classmethod
     def from_mapping(cls, value: Any, env_kwargs: Mapping[str, Any]) -> CurriculumConfig:
@@ -638,7 +644,11 @@ class CurriculumConfig:
         _number(0.0, 1.0, low_open=True)(f"{CURRICULUM_KEY}.promote_at", promote_at, "")
         window = value.get("window", cls.window)
         _integer(1)(f"{CURRICULUM_KEY}.window", window, "")
-        return cls(tuple(dict(stage) for stage in stages), float(promote_at), int(window))
+        settled_km = value.get("settled_km", cls.settled_km)
+        if settled_km is not None:
+            _number(0.0, math.inf, low_open=True)(f"{CURRICULUM_KEY}.settled_km", settled_km, "")
+            settled_km = float(settled_km)
+        return cls(tuple(dict(stage) for stage in stages), float(promote_at), int(window), settled_km)
 
 
 @dataclass(frozen=True)

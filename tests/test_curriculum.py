@@ -44,6 +44,8 @@ def test_the_scratch_config_has_a_curriculum_the_zoo_does_not_read() -> None:
         ({"stages": [3]}, r"curriculum.stages\[0\] = 3 must be a mapping"),
         ({"stages": [{}], "promote_at": 0.0}, r"curriculum.promote_at = 0.0 must be a number in \(0, 1\]"),
         ({"stages": [{}], "window": 0}, r"curriculum.window = 0 must be an integer >= 1"),
+        ({"stages": [{}], "settled_km": 0.0}, r"curriculum.settled_km = 0.0 must be a number in \(0, inf\)"),
+        ({"stages": [{}], "settled_km": "1"}, r"curriculum.settled_km = '1' must be a number"),
     ],
 )
 def test_curriculum_errors_name_the_key_and_the_value(curriculum, pattern) -> None:
@@ -132,3 +134,19 @@ def test_a_stage_that_does_not_promote_reports_its_progress(tmp_path, caplog) ->
         r"curriculum stage 0 of 1 at 512 steps: \d+% of the last \d+ episodes held \(promotion at 50% of 1000000\)",
         reports[0],
     )
+
+
+@pytest.mark.parametrize("offset_km, promoted", [(0.0, True), (10.0, False)])
+def test_with_settled_km_only_episodes_that_end_near_the_target_promote(tmp_path, offset_km, promoted) -> None:
+    # 2-step episodes all reach their time limit; from the equilibrium they end on the target, from starts
+    # drawn in +/-10 km 2 steps cannot bring them within 0.5 km (but for the few drawn there).
+    raw = yaml.safe_load(Path("configs/ppo_scratch.yaml").read_text())
+    raw[ENV].update(n_envs=4, n_steps=128, batch_size=256, n_epochs=1, env_kwargs={"episode_duration_s": 100.0})
+    raw[ENV]["vec_env_wrapper"] = []
+    stage = {"episode_duration_s": 1.0, "altitude_offset_km": offset_km}
+    raw["curriculum"] = {"promote_at": 0.5, "window": 8, "settled_km": 0.5, "stages": [stage]}
+    path = tmp_path / "ppo_curriculum.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    argv = ["--config", str(path), "--out", str(tmp_path / "runs"), "--timesteps", "512", "--no-progress"]
+    run = train.main([*argv, "--eval-freq", "512", "--eval-episodes", "2", "--checkpoint-freq", "512"])
+    assert [p["stage"] for p in runs.read_promotions(run)] == ([1] if promoted else [])

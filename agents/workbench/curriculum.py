@@ -2,10 +2,11 @@
 
 A config's top-level ``curriculum`` (:class:`agents.config.CurriculumConfig`) lists stages, each a few
 ``env_kwargs`` over the config's own (smaller offsets, shorter episodes, no held thrust). Training starts on
-the first; when ``promote_at`` of the stage's last ``window`` training episodes reached the stage's time limit,
-the episodes that start from then on are the next stage's, and after the last listed stage the config's own
-distribution, where training stays. The evaluations always play the config's own distribution, so the
-learning curve measures the task and not the stage.
+the first; when ``promote_at`` of the stage's last ``window`` training episodes reached the stage's time limit
+(and, with ``settled_km``, ended that near the target altitude), the episodes that start from then on are the
+next stage's, and after the last listed stage the config's own distribution, where training stays. The
+evaluations always play the config's own distribution, so the learning curve measures the task and not the
+stage.
 
 Why: the task rewards being near the target altitude (``exp(-(dh / 1 km)^2 / 2)``), so from a start 10 km off
 an untrained policy earns almost nothing before it loses the tether, and losing it costs nothing; from the
@@ -90,6 +91,14 @@ class Curriculum(BaseCallback):
             kwargs or "the config's own distribution",
         )
 
+    def held(self, info: dict) -> bool:
+        """Whether the episode that ended with ``info`` held: reached its time limit, and with ``settled_km``
+        ended that near the target altitude."""
+        if not info.get("TimeLimit.truncated", False):
+            return False
+        settled = self.config.settled_km
+        return settled is None or abs(float(info["altitude_error_km"])) <= settled
+
     def held_share(self) -> float:
         """The share of the stage's last episodes (up to ``window``) that held to the time limit (NaN before
         one has ended)."""
@@ -121,7 +130,7 @@ class Curriculum(BaseCallback):
     def _on_step(self) -> bool:
         dones, infos = self.locals["dones"], self.locals["infos"]
         for i in np.flatnonzero(dones):
-            self.outcomes.append(bool(infos[i].get("TimeLimit.truncated", False)))
+            self.outcomes.append(self.held(infos[i]))
         full = len(self.outcomes) == self.config.window
         if self.stage < self.final and full and np.mean(self.outcomes) >= self.config.promote_at:
             log.info(
