@@ -134,7 +134,7 @@ class Curriculum(BaseCallback):
         full = len(self.outcomes) == self.config.window
         if self.stage < self.final and full and np.mean(self.outcomes) >= self.config.promote_at:
             log.info(
-                "curriculum: %.0f%% of the last %d episodes held to the time limit at %d steps",
+                "curriculum: %.0f%% of the last %d episodes held at %d steps",
                 100 * np.mean(self.outcomes),
                 self.config.window,
                 self.model.num_timesteps,
