@@ -3,7 +3,7 @@
 # and with this project's trainer (atmotether train --config configs/ppo_scratch.yaml --seed 0), which adds the
 # curriculum below (agents/workbench/curriculum.py; the zoo ignores it and trains on env_kwargs from the start).
 AtmoTether-v0:
-  n_timesteps: !!float 1.5e7
+  n_timesteps: !!float 3e7
   policy: MlpPolicy
   n_envs: 32
   normalize: {norm_obs: true, norm_reward: true, gamma: 0.9995}
@@ -31,10 +31,13 @@ AtmoTether-v0:
 # The curriculum: the task rewards being within a few km of the target, so from a start 10 km off an untrained
 # policy earns nothing before it loses the tether and losing it costs nothing; from the equilibrium every step
 # held earns nearly 1. Each stage widens the offsets and lengthens the episodes; the agent moves on when 80% of
-# its stage's last 64 episodes held to the time limit, and after the last stage trains on env_kwargs above.
+# its stage's last 64 episodes held to the time limit and ended within settled_km of the target (surviving
+# alone, a policy drifting off the target passed the short stages and then spent 15-29M steps in the 1,000 s
+# one: docs/training.md), and after the last stage trains on env_kwargs above.
 curriculum:
   promote_at: 0.8
   window: 64
+  settled_km: 1.0
   stages:
     - {altitude_offset_km: 0.0, episode_duration_s: 250.0, untrimmed_start_probability: 0.0, held_thrust_probability: 0.0}
     - {altitude_offset_km: 1.0, episode_duration_s: 500.0, untrimmed_start_probability: 0.0, held_thrust_probability: 0.0}

@@ -1,5 +1,5 @@
 AtmoTether-v0:
-  n_timesteps: 30000000
+  n_timesteps: 30000000.0
   policy: MlpPolicy
   n_envs: 32
   normalize:
@@ -27,6 +27,7 @@ AtmoTether-v0:
 curriculum:
   promote_at: 0.8
   window: 64
+  settled_km: 1.0
   stages:
   - altitude_offset_km: 0.0
     episode_duration_s: 250.0
