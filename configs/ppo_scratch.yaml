@@ -32,8 +32,8 @@ AtmoTether-v0:
 # policy earns nothing before it loses the tether and losing it costs nothing; from the equilibrium every step
 # held earns nearly 1. Each stage widens the offsets and lengthens the episodes; the agent moves on when 80% of
 # its stage's last 64 episodes held to the time limit and ended within settled_km of the target (surviving
-# alone, a policy drifting off the target passed the short stages and then spent 15-29M steps in the 1,000 s
-# one: docs/training.md), and after the last stage trains on env_kwargs above.
+# alone, a policy drifting off the target passed the short stages and then spent 14.8M steps or more in the
+# 1,000 s one: docs/training.md), and after the last stage trains on env_kwargs above.
 curriculum:
   promote_at: 0.8
   window: 64
