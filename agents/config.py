@@ -645,10 +645,9 @@ class CurriculumConfig:
         window = value.get("window", cls.window)
         _integer(1)(f"{CURRICULUM_KEY}.window", window, "")
         settled_km = value.get("settled_km", cls.settled_km)
-        if settled_km is not None:
-            _number(0.0, math.inf, low_open=True)(f"{CURRICULUM_KEY}.settled_km", settled_km, "")
-            settled_km = float(settled_km)
-        return cls(tuple(dict(stage) for stage in stages), float(promote_at), int(window), settled_km)
+        _number(0.0, low_open=True, optional=True)(f"{CURRICULUM_KEY}.settled_km", settled_km, "")
+        settled = None if settled_km is None else float(settled_km)
+        return cls(tuple(dict(stage) for stage in stages), float(promote_at), int(window), settled)
 
 
 @dataclass(frozen=True)

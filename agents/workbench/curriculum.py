@@ -100,8 +100,8 @@ class Curriculum(BaseCallback):
         return settled is None or abs(float(info["altitude_error_km"])) <= settled
 
     def held_share(self) -> float:
-        """The share of the stage's last episodes (up to ``window``) that held to the time limit (NaN before
-        one has ended)."""
+        """The share of the stage's last episodes (up to ``window``) that held (:meth:`held`; NaN before one
+        has ended)."""
         return float(np.mean(self.outcomes)) if self.outcomes else float("nan")
 
     def _on_rollout_end(self) -> None:
@@ -132,10 +132,10 @@ class Curriculum(BaseCallback):
         for i in np.flatnonzero(dones):
             self.outcomes.append(self.held(infos[i]))
         full = len(self.outcomes) == self.config.window
-        if self.stage < self.final and full and np.mean(self.outcomes) >= self.config.promote_at:
+        if self.stage < self.final and full and self.held_share() >= self.config.promote_at:
             log.info(
                 "curriculum: %.0f%% of the last %d episodes held at %d steps",
-                100 * np.mean(self.outcomes),
+                100 * self.held_share(),
                 self.config.window,
                 self.model.num_timesteps,
             )
