@@ -401,3 +401,93 @@ def test_ship_as_and_compare_a_residual_run(tmp_path, monkeypatch, tiny_runs):
     report = compare.main(["--out", str(tmp_path / "cmp"), "--lqr-episodes", "1"])  # the shipped ones by default
     assert set(report["gains"]) == {"lqr", "paper_continuous", "ppo", "ppo_residual"}
     assert len(report["gains"]["ppo_residual"]["K"]) == 7
+
+
+# --- shipping a best checkpoint, chosen on held-out validation episodes -----------------------------------
+
+
+def test_validation_episodes_are_their_own():
+    """Fixed by their seed, and apart from every run's training-time evaluation episodes and from the suites'."""
+    from agents.config import load_config
+    from agents.workbench.suites import suite_episodes
+    from agents.workbench.training_evaluation import training_episodes
+    from agents.workbench.validation import validation_episodes
+
+    cfg = load_config("configs/ppo_scratch.yaml")
+    held_out = validation_episodes(cfg, 64)
+    assert [s.seed for s in held_out] == [s.seed for s in validation_episodes(cfg, 64)]
+    assert all(s.env_kwargs == cfg.env_kwargs and s.suite == "validation" for s in held_out)
+    seen = {s.seed for run_seed in range(10) for s in training_episodes(cfg, run_seed, 32)}
+    seen |= {s.seed for suite in ("nominal", "orbit", "orbit_held", "stress") for s in suite_episodes(suite, 0, 100)}
+    assert not seen & {s.seed for s in held_out}
+    assert {s.seed for s in validation_episodes(cfg, 8, seed=1)} != {s.seed for s in held_out[:8]}
+    with pytest.raises(UserError, match="validation episodes = 1 must be an integer >= 2"):
+        validation_episodes(cfg, 1)
+
+
+def test_the_validation_choice_is_the_largest_paired_difference():
+    from agents.workbench.training_evaluation import PairedSummary
+    from agents.workbench.validation import Candidate, Validation
+
+    def summary(diff):
+        return PairedSummary(100.0 + diff, 1.0, 100.0, 1.0, diff, (diff - 1.0, diff + 1.0))
+
+    a, b, c = Candidate(Path("r0"), "final"), Candidate(Path("r0"), "best"), Candidate(Path("r1"), "final")
+    result = Validation(4, 0, {a: summary(-5.0), b: summary(3.0), c: summary(2.0)})
+    assert result.chosen == b
+    record = result.record()
+    assert record["run"] == "r0" and record["checkpoint"] == "best" and len(record["candidates"]) == 3
+    assert [row["paired_difference_vs_lqr"] for row in record["candidates"]] == [-5.0, 3.0, 2.0]
+    assert sum("<- chosen" in line for line in result.lines()) == 1 and "r0/best" in result.lines()[2]
+
+
+def test_a_best_checkpoint_is_not_chosen_by_the_evaluations_that_picked_it(tmp_path, monkeypatch, capsys, tiny_runs):
+    import agents
+
+    monkeypatch.setattr(agents.controllers.registry, "MODELS_DIR", tmp_path / "models")
+    runs = [str(r) for r in tiny_runs[:2]]
+    message = cli_error(ship.main, [*runs, "--checkpoint", "best"], capsys)
+    assert "--checkpoint best needs --validation-episodes N" in message
+    message = cli_error(ship.main, [*runs, "--checkpoint", "both", "--validation-episodes", "1"], capsys)
+    assert "--validation-episodes 1 must be at least 2" in message
+    no_best = tmp_path / "no_best"
+    import shutil
+
+    shutil.copytree(tiny_runs[0], no_best)
+    shutil.rmtree(no_best / "best")
+    message = cli_error(ship.main, [str(no_best), "--checkpoint", "best", "--validation-episodes", "2"], capsys)
+    assert f"{no_best} has no best checkpoint" in message
+    assert not (tmp_path / "models").exists()
+
+
+def test_ship_both_checkpoints_on_held_out_episodes(tmp_path, monkeypatch, capsys, tiny_runs):
+    """Four candidates (two runs, final and best) and the LQR on the same held-out episodes; the chosen one is
+    shipped with the run's record and curve, the table in shipping.json, and a manifest that holds."""
+    import agents
+    from agents.controllers import manifest
+    from agents.controllers.model_folder import read_model_folder
+    from agents.workbench.runner import build_agent, run_labelled
+    from agents.workbench.validation import validation_episodes
+
+    monkeypatch.setattr(agents.controllers.registry, "MODELS_DIR", tmp_path / "models")
+    argv = [*map(str, tiny_runs[:2]), "--checkpoint", "both", "--validation-episodes", "3", "--no-progress"]
+    target = ship.main(argv)
+    out = capsys.readouterr().out
+    assert "held-out validation: 3 episodes" in out and out.count("<- chosen") == 1
+    record = json.loads((target / "shipping.json").read_text())
+    rows = {(row["run"], row["checkpoint"]): row for row in record["candidates"]}
+    assert set(rows) == {(str(run), kind) for run in tiny_runs[:2] for kind in ("final", "best")}
+    best = max(rows.values(), key=lambda row: row["paired_difference_vs_lqr"])
+    assert (record["run"], record["checkpoint"]) == (best["run"], best["checkpoint"])
+    source = Path(record["run"]) if record["checkpoint"] == "final" else Path(record["run"]) / "best"
+    assert manifest.file_sha256(target / "model.zip") == manifest.file_sha256(source / "model.zip")
+    assert (target / "run.json").read_text() == (Path(record["run"]) / "run.json").read_text()
+    assert (target / "best.json").exists() == (record["checkpoint"] == "best")
+    read_model_folder(target)  # its manifest holds
+    # the table's numbers are the candidates' on those episodes, paired with the LQR's
+    specs = validation_episodes(read_model_folder(tiny_runs[0]).config, 3)
+    lqr = run_labelled(build_agent("lqr", specs[0].env_kwargs), "lqr", specs)
+    mine = run_labelled(build_agent(f"c={tiny_runs[1] / 'best'}", specs[0].env_kwargs), "c", specs)
+    expected = np.mean([m.episode_return - r.episode_return for m, r in zip(mine, lqr, strict=True)])
+    assert rows[(str(tiny_runs[1]), "best")]["paired_difference_vs_lqr"] == pytest.approx(expected)
+    assert record["lqr_mean_return"] == pytest.approx(np.mean([r.episode_return for r in lqr]))

@@ -911,6 +911,10 @@ def test_shipped_models_load_and_act(name):
     cfg = model_folder.read_model_folder(folder).config  # the config it was trained with, in today's format
     done = json.loads((folder / "run.json").read_text())["timesteps_done"]
     assert abs(done - cfg.n_timesteps) <= cfg.rollout_steps / 2  # its budget, to within the rollout it stops at
+    if (folder / "best.json").exists():  # a best checkpoint of that run, chosen on held-out episodes
+        assert 0 < json.loads((folder / "best.json").read_text())["timesteps"] <= done
+        choice = json.loads((folder / "shipping.json").read_text())
+        assert choice["checkpoint"] == "best" and choice["validation"]["episodes"] >= 2
 
 
 @pytest.mark.parametrize("name", shipped_agents())

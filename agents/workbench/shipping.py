@@ -16,11 +16,17 @@ as the agent it will be (a residual policy on its LQR) and run on AtmoTether-v0 
 already shipped there is replaced only when asked (``force``), and then only after the two are evaluated on the
 same episodes of the nominal suite (:func:`compare_models`: their mean returns and the paired difference with
 its 95% interval, for the one who ships to read); only then does the staging folder take the old one's place.
-The final model is shipped, not the best checkpoint.
+By default the final model is shipped. :func:`choose_model` can choose among each run's final model, its best
+checkpoint or both instead, and then only on held-out validation episodes (:mod:`agents.workbench.validation`):
+a best checkpoint was picked by the training-time evaluations, so those cannot also pick between it and the
+final model. The shipped folder then keeps the choice in ``shipping.json`` (every candidate's validation score),
+and a best checkpoint ships with its run's ``run.json`` and ``learning_curve.csv`` and its ``best.json`` (the
+step it was saved at).
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import shutil
@@ -32,10 +38,18 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.controllers.model_folder import copy_model_folder, read_info, read_model_folder, write_manifest
+from agents.controllers.model_folder import (
+    INFO,
+    LEARNING_CURVE,
+    copy_model_folder,
+    read_info,
+    read_model_folder,
+    write_manifest,
+)
 from agents.controllers.registry import AGENT_SPECS, TRAINED, AgentKind
 from agents.errors import UserError, one_line
-from agents.workbench.runs import learning_curve_returns
+from agents.workbench.runs import BEST_INFO, learning_curve_returns
+from agents.workbench.validation import Candidate, Validation, candidates, validate
 from tether_env import ENV_ID
 
 #: The names a model can be shipped as: the registered agents of the trained kinds.
@@ -45,6 +59,8 @@ COMPARE_SUITE = "nominal"
 COMPARE_SEED = 0
 #: Paired episodes of that comparison by default (``atmotether ship --compare-episodes``).
 COMPARE_EPISODES = 8
+#: Where a shipped folder keeps how it was chosen (when it was chosen by held-out validation).
+SHIPPING_INFO = "shipping.json"
 
 
 def validation_score(run: Path, last: int) -> float:
@@ -170,9 +186,15 @@ def compare_models(
 
 
 def ship(
-    run: Path, target: Path, steps: int, force: bool = False, compare_episodes: int = COMPARE_EPISODES
+    run: Path,
+    target: Path,
+    steps: int,
+    force: bool = False,
+    compare_episodes: int = COMPARE_EPISODES,
+    checkpoint: str = "final",
+    choice: dict[str, Any] | None = None,
 ) -> Comparison | None:
-    """Copy the model folder ``run`` to ``target`` through a checked staging folder.
+    """Copy the model folder ``run`` (or its best checkpoint) to ``target`` through a checked staging folder.
 
     Parameters
     ----------
@@ -186,6 +208,11 @@ def ship(
         Replace a model already shipped in ``target``; without it that is a :class:`UserError`.
     compare_episodes
         Paired episodes of the comparison with the model replaced (>= 2).
+    checkpoint
+        ``"final"`` (the run's final model) or ``"best"`` (``run/best``, shipped with the run's ``run.json``
+        and ``learning_curve.csv`` and its own ``best.json``).
+    choice
+        How the model was chosen (:meth:`Validation.record`), written to :data:`SHIPPING_INFO`; None: no file.
 
     Returns
     -------
@@ -199,7 +226,8 @@ def ship(
         (nothing is shipped then); :class:`~agents.errors.MissingFileError` or
         :class:`~agents.errors.RunFolderError` (both a :class:`UserError`) naming the file of ``run`` at fault.
     """
-    folder = read_model_folder(run)
+    source = Candidate(Path(run), checkpoint)
+    folder = read_model_folder(source.folder)
     if target.exists() and not force:
         raise UserError(
             f"{target} holds a shipped model already: give --force to replace it (it is then compared with "
@@ -212,6 +240,12 @@ def ship(
     comparison = None
     try:
         copy_model_folder(folder, staging)
+        if checkpoint == "best":  # the run's record and curve, which describe the checkpoint's run too
+            for name in (INFO, LEARNING_CURVE):
+                shutil.copy2(Path(run) / name, staging / name)
+            shutil.copy2(source.folder / BEST_INFO, staging / BEST_INFO)
+        if choice is not None:
+            (staging / SHIPPING_INFO).write_text(json.dumps(choice, indent=1) + "\n")
         write_manifest(staging, folder.algorithm)
         try:
             check_model(staging, folder.algorithm, steps)
@@ -264,6 +298,56 @@ def choose_run(runs: Sequence[Path], last: int = 10) -> tuple[Path, str, dict[Pa
         )
     scores = {Path(run): validation_score(Path(run), last) for run in runs}
     return max(scores, key=scores.__getitem__), next(iter(kinds.values()))[0], scores
+
+
+def choose_model(
+    runs: Sequence[Path],
+    checkpoint: str = "final",
+    validation_episodes: int = 0,
+    workers: int = 1,
+    last: int = 10,
+    progress: bool = True,
+) -> tuple[Candidate, dict[Path, float], Validation | None]:
+    """The model to ship among ``runs`` (seeds of one config, :func:`choose_run`'s check).
+
+    Parameters
+    ----------
+    runs
+        The run folders.
+    checkpoint
+        ``"final"``, ``"best"`` or ``"both"`` (:data:`agents.workbench.validation.CHOICES`): which models of each
+        run are candidates.
+    validation_episodes
+        0: choose the run by its training-time evaluations (:func:`choose_run`), final models only; otherwise
+        every candidate and the LQR play that many held-out validation episodes and the one furthest above the
+        LQR is chosen (:func:`agents.workbench.validation.validate`).
+    workers, progress
+        Processes and progress bar of the validation.
+    last
+        Evaluations averaged by :func:`validation_score`.
+
+    Returns
+    -------
+    tuple[Candidate, dict[Path, float], Validation | None]
+        The chosen candidate, every run's training-time score, and the validation (None without one).
+
+    Raises
+    ------
+    UserError
+        For runs of several configs, a missing best checkpoint, or a best checkpoint to be chosen without
+        validation episodes (its training-time evaluations picked it; they cannot also judge it).
+    """
+    chosen, _, scores = choose_run(runs, last)
+    if not validation_episodes:
+        if checkpoint != "final":
+            raise UserError(
+                f"--checkpoint {checkpoint} needs --validation-episodes N: a best checkpoint is the one its "
+                "training-time evaluations scored highest, so those cannot also choose between it and the "
+                "final model; held-out validation episodes can"
+            )
+        return Candidate(chosen, "final"), scores, None
+    result = validate(candidates(runs, checkpoint), validation_episodes, workers, progress=progress)
+    return result.chosen, scores, result
 
 
 def check_ship_name(name: str, algorithm: str, residual: bool, flag: str = "--as") -> None:

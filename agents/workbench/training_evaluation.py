@@ -68,6 +68,21 @@ class PairedSummary:
     paired_ci95: tuple[float, float]
 
 
+def paired_summary(results: Sequence[EpisodeResult], reference: Sequence[EpisodeResult]) -> PairedSummary:
+    """``results`` against the LQR's ``reference`` results on the same episodes, in the same order."""
+    mine = np.array([r.episode_return for r in results])
+    lqr = np.array([r.episode_return for r in reference])
+    mean, lo, hi = mean_ci95((mine - lqr).tolist())
+    return PairedSummary(
+        mean_return=float(mine.mean()),
+        success_rate=float(np.mean([r.success for r in results])),
+        lqr_mean_return=float(lqr.mean()),
+        lqr_success_rate=float(np.mean([r.success for r in reference])),
+        paired_difference=mean,
+        paired_ci95=(lo, hi),
+    )
+
+
 class PairedEvaluator:
     """Evaluates models of a run on its fixed evaluation episodes, paired with the LQR.
 
@@ -93,17 +108,7 @@ class PairedEvaluator:
 
     def summary(self, results: Sequence[EpisodeResult]) -> PairedSummary:
         """``results`` (of :meth:`evaluate`) against the LQR's on the same episodes."""
-        mine = np.array([r.episode_return for r in results])
-        lqr = np.array([r.episode_return for r in self.reference])
-        mean, lo, hi = mean_ci95((mine - lqr).tolist())
-        return PairedSummary(
-            mean_return=float(mine.mean()),
-            success_rate=float(np.mean([r.success for r in results])),
-            lqr_mean_return=float(lqr.mean()),
-            lqr_success_rate=float(np.mean([r.success for r in self.reference])),
-            paired_difference=mean,
-            paired_ci95=(lo, hi),
-        )
+        return paired_summary(results, self.reference)
 
     def reference_record(self) -> dict[str, Any]:
         """The episodes and the LQR's results on them, for ``run.json``."""
