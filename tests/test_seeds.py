@@ -491,3 +491,30 @@ def test_ship_both_checkpoints_on_held_out_episodes(tmp_path, monkeypatch, capsy
     expected = np.mean([m.episode_return - r.episode_return for m, r in zip(mine, lqr, strict=True)])
     assert rows[(str(tiny_runs[1]), "best")]["paired_difference_vs_lqr"] == pytest.approx(expected)
     assert record["lqr_mean_return"] == pytest.approx(np.mean([r.episode_return for r in lqr]))
+
+
+def test_seeds_of_the_best_checkpoints(tmp_path, monkeypatch, tiny_runs, capsys):
+    """``--checkpoint best`` plays every run's best/ (the runner is given those folders) and says so."""
+    from agents.workbench import runner
+
+    _short_episodes(monkeypatch)
+    names = []
+    plan = runner.plan_evaluation
+
+    def recording(agents, *args, **kwargs):
+        names.extend(agents)
+        return plan(agents, *args, **kwargs)
+
+    monkeypatch.setattr(runner, "plan_evaluation", recording)
+    argv = [*map(str, tiny_runs[:2]), "--out", str(tmp_path / "s"), "--episodes", "2", "--lqr-episodes", "0"]
+    report = seeds_script.main([*argv, "--checkpoint", "best", "--no-progress"])
+    assert names[1:] == [f"ppo_residual_s{i}={run / 'best'}" for i, run in enumerate(tiny_runs[:2])]
+    assert report["checkpoint"] == "best"
+    assert "every seed's best checkpoint" in (tmp_path / "s" / "seeds.md").read_text()
+    no_best = tmp_path / "no_best"
+    import shutil
+
+    shutil.copytree(tiny_runs[2], no_best)
+    shutil.rmtree(no_best / "best")
+    message = cli_error(seeds_script.main, [str(no_best), "--out", str(tmp_path / "t"), "--checkpoint", "best"], capsys)
+    assert f"{no_best} has no best checkpoint" in message

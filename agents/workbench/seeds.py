@@ -50,6 +50,7 @@ from agents.controllers.model_folder import read_info, read_model_folder
 from agents.errors import MissingFileError, UserError
 from agents.workbench.runs import read_learning_curve
 from agents.workbench.shipping import choose_run, config_stem, validation_score
+from agents.workbench.validation import CHECKPOINTS, Candidate, candidates
 
 CONFIDENCE = 0.95
 #: The bootstrap's method and its fixed generator seed (the intervals are reproducible).
@@ -88,6 +89,9 @@ class SeedRun:
         Mean of the last ``last`` training-time evaluations (:func:`agents.workbench.shipping.validation_score`).
     train_config
         The run's validated config.
+    checkpoint
+        The model evaluated: ``"final"`` (the run folder's) or ``"best"`` (its ``best/``, the best
+        training-time evaluation's).
     """
 
     path: Path
@@ -98,6 +102,7 @@ class SeedRun:
     wall_s: float
     validation_score: float
     train_config: TrainConfig
+    checkpoint: str = "final"
 
     @property
     def label(self) -> str:
@@ -106,11 +111,11 @@ class SeedRun:
 
     @property
     def agent(self) -> str:
-        """The runner's agent name, ``LABEL=RUN_DIR``."""
-        return f"{self.label}={self.path}"
+        """The runner's agent name, ``LABEL=RUN_DIR`` (``LABEL=RUN_DIR/best`` for the best checkpoint)."""
+        return f"{self.label}={Candidate(self.path, self.checkpoint).folder}"
 
 
-def read_seed_runs(paths: Sequence[str | Path], last: int = 10) -> list[SeedRun]:
+def read_seed_runs(paths: Sequence[str | Path], last: int = 10, checkpoint: str = "final") -> list[SeedRun]:
     """The finished runs ``paths``, checked: each complete (an unfinished one, without ``model.zip``, is refused
     with every incomplete folder named), each (config, seed) once, each config of one algorithm.
 
@@ -120,6 +125,8 @@ def read_seed_runs(paths: Sequence[str | Path], last: int = 10) -> list[SeedRun]
         The run folders, at least one.
     last
         Training-time evaluations averaged into the validation score.
+    checkpoint
+        ``"final"`` or ``"best"``: the model of each run to evaluate (each ``best/`` checked as a model folder).
 
     Returns
     -------
@@ -141,6 +148,9 @@ def read_seed_runs(paths: Sequence[str | Path], last: int = 10) -> list[SeedRun]
             missing.append(str(err))
     if missing:
         raise MissingFileError(f"{'; '.join(missing)}: leave out runs that are not finished")
+    if checkpoint not in CHECKPOINTS:
+        raise UserError(f"checkpoint = {checkpoint!r} must be one of {', '.join(CHECKPOINTS)}")
+    candidates(list(folders), checkpoint)  # each best/ a model folder, or an error naming it
     out: list[SeedRun] = []
     for path, folder in folders.items():
         info = read_info(path)
@@ -157,6 +167,7 @@ def read_seed_runs(paths: Sequence[str | Path], last: int = 10) -> list[SeedRun]
                 wall_s=float(wall_s),
                 validation_score=validation_score(path, last),
                 train_config=folder.config,
+                checkpoint=checkpoint,
             )
         )
     seen: dict[str, Path] = {}
@@ -395,6 +406,7 @@ def seeds_report(
     return {
         "suite": suite,
         "seed": seed,
+        "checkpoint": runs[0].checkpoint if runs else "final",
         "n_episodes": plan.n_episodes,
         "last": last,
         "lqr_episodes": lqr_episodes,
@@ -416,6 +428,13 @@ def seeds_report(
 
 # ---------------------------------------------------------------------------------------------------------
 # Files
+
+
+def _models(report: Mapping[str, Any]) -> str:
+    """Which model of each seed the tables are of."""
+    if report.get("checkpoint", "final") == "best":
+        return "every seed's best checkpoint (`best/`, its best training-time evaluation's model)"
+    return "every seed's final model"
 
 
 def _num(value: float | None, digits: int = 0) -> str:
@@ -444,7 +463,8 @@ def seeds_markdown(report: Mapping[str, Any]) -> str:
     n = report["runs"][0]["n_episodes"] if report["runs"] else 0
     budget = f"{BUDGET_MINUTES:g}"
     lines = [
-        f"Per config, on the {suite} suite ({n} episodes, paired with the LQR on the same episodes; LQR mean "
+        f"Per config, {_models(report)} on the {suite} suite ({n} episodes, paired with the LQR on the same "
+        "episodes; LQR mean "
         f"return {_num(report['lqr']['mean_return'])}, success rate {report['lqr']['success_rate']:.0%}). "
         f"IQM: interquartile mean across seeds, with its 95% percentile-bootstrap interval across seeds. "
         "Better / worse: seeds whose paired difference's 95% t-interval over episodes is above / below 0. "

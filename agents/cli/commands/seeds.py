@@ -1,12 +1,14 @@
 """Evaluate many training seeds of several configs beside the LQR and summarise them across seeds.
 
     atmotether seeds runs/ppo_residual_s* runs/ppo_s* --out seeds [--suite nominal] [--episodes 100]
-        [--seed 0] [--workers 2] [--last 10] [--lqr-episodes 64] [--overwrite] [--no-progress]
+        [--seed 0] [--workers 2] [--last 10] [--lqr-episodes 64] [--checkpoint final|best] [--overwrite]
+        [--no-progress]
 
 (or ``python -m scripts.seeds ...`` in the repository). Every run folder (a finished ``atmotether train`` run;
 one without ``model.zip`` is refused) is evaluated on the suite's episodes together with the LQR agent, on the
 same episodes (the paired runner of ``atmotether evaluate``; the suites' seeds are disjoint from training's).
-The runs are grouped by their config's stem (``ppo_residual``). Writes into ``--out``:
+The runs are grouped by their config's stem (``ppo_residual``). ``--checkpoint best`` evaluates each run's best
+checkpoint (``RUN/best``) instead of its final model, and the tables say so. Writes into ``--out``:
 
 * ``seeds.md``: per config, the interquartile mean (IQM) across seeds of the seeds' mean returns and of their
   paired return differences vs the LQR, each with a 95% percentile-bootstrap interval across seeds, and the
@@ -42,6 +44,7 @@ from agents.cli.common import (
 )
 from agents.errors import UserError
 from agents.workbench.suites import SUITE_SPECS
+from agents.workbench.validation import CHECKPOINTS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -62,6 +65,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="episodes of the LQR on each config's training distribution, for the figure's line, >= 0 "
         "(0: the suite's LQR mean instead)",
     )
+    parser.add_argument(
+        "--checkpoint",
+        choices=CHECKPOINTS,
+        default="final",
+        help="each run's final model or its best checkpoint (RUN/best)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -78,7 +87,7 @@ def run(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     check_folder_path("--out", args.out)
     for path in args.runs:
         check_run_folder("runs", path)
-    runs = read_seed_runs(args.runs, args.last)
+    runs = read_seed_runs(args.runs, args.last, args.checkpoint)
     if args.out.resolve() in {run.path.resolve() for run in runs}:
         raise UserError(f"--out {args.out} is one of the run folders: choose another folder")
     prepare_output_folder(args.out, args.overwrite)
