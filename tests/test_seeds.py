@@ -518,3 +518,20 @@ def test_seeds_of_the_best_checkpoints(tmp_path, monkeypatch, tiny_runs, capsys)
     shutil.rmtree(no_best / "best")
     message = cli_error(seeds_script.main, [str(no_best), "--out", str(tmp_path / "t"), "--checkpoint", "best"], capsys)
     assert f"{no_best} has no best checkpoint" in message
+
+
+def test_ship_a_best_checkpoint(tmp_path, tiny_runs):
+    """The best checkpoint's model, statistics and config, with its run's record and curve and its best.json;
+    the choice given is kept in shipping.json and the folder's manifest holds."""
+    from agents.controllers import manifest
+    from agents.controllers.model_folder import read_model_folder
+    from agents.workbench.shipping import ship as ship_folder
+
+    run, target = tiny_runs[1], tmp_path / "models" / "ppo_residual"
+    assert ship_folder(run, target, 5, checkpoint="best", choice={"checkpoint": "best"}) is None
+    for name in ("model.zip", "normalization.npz", "config.yaml", "best.json"):
+        assert manifest.file_sha256(target / name) == manifest.file_sha256(run / "best" / name), name
+    for name in ("run.json", "learning_curve.csv"):
+        assert (target / name).read_bytes() == (run / name).read_bytes(), name
+    assert json.loads((target / "shipping.json").read_text()) == {"checkpoint": "best"}
+    assert read_model_folder(target).manifest.files.keys() >= {"model.zip", "learning_curve.csv"}

@@ -404,10 +404,11 @@ def write_manifest(folder: str | Path, algorithm: str | None = None) -> Path:
     return Manifest.build(folder, algorithm, config.raw, names).write(folder)
 
 
-def copy_model_folder(source: ModelFolder, target: Path) -> None:
-    """Copy the files of ``source`` into the new folder ``target`` (which must not exist)."""
+def copy_model_folder(source: ModelFolder, target: Path, skip: tuple[str, ...] = ()) -> None:
+    """Copy the files of ``source`` into the new folder ``target`` (which must not exist), but those named in
+    ``skip`` (which the caller provides)."""
     target.mkdir(parents=True)
-    for name in source.files:
+    for name in (name for name in source.files if name not in skip):
         if not (source.path / name).exists():
             raise MissingFileError(f"{source.path}: {name} is missing")
         shutil.copy2(source.path / name, target / name)

@@ -239,11 +239,13 @@ def ship(
         shutil.rmtree(stale, ignore_errors=True)
     comparison = None
     try:
-        copy_model_folder(folder, staging)
-        if checkpoint == "best":  # the run's record and curve, which describe the checkpoint's run too
+        if checkpoint == "best":  # with the run's record and curve, which describe the checkpoint's run too
+            copy_model_folder(folder, staging, skip=(INFO, LEARNING_CURVE))
             for name in (INFO, LEARNING_CURVE):
                 shutil.copy2(Path(run) / name, staging / name)
             shutil.copy2(source.folder / BEST_INFO, staging / BEST_INFO)
+        else:
+            copy_model_folder(folder, staging)
         if choice is not None:
             (staging / SHIPPING_INFO).write_text(json.dumps(choice, indent=1) + "\n")
         write_manifest(staging, folder.algorithm)
