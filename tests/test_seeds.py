@@ -510,6 +510,8 @@ def test_seeds_of_the_best_checkpoints(tmp_path, monkeypatch, tiny_runs, capsys)
     report = seeds_script.main([*argv, "--checkpoint", "best", "--no-progress"])
     assert names[1:] == [f"ppo_residual_s{i}={run / 'best'}" for i, run in enumerate(tiny_runs[:2])]
     assert report["checkpoint"] == "best"
+    saved = [json.loads((run / "best" / "best.json").read_text())["timesteps"] for run in tiny_runs[:2]]
+    assert [row["timesteps"] for row in report["runs"]] == saved  # the checkpoints' steps, not the runs'
     assert "every seed's best checkpoint" in (tmp_path / "s" / "seeds.md").read_text()
     no_best = tmp_path / "no_best"
     import shutil

@@ -281,6 +281,11 @@ def write_promotions(run: Path, promotions: list[dict[str, Any]]) -> None:
     write_text(run / CURRICULUM, json.dumps({"promotions": promotions}, indent=1))
 
 
+def best_timesteps(run: Path) -> int:
+    """The training step at which the model in ``best/`` was saved (``best/best.json``)."""
+    return int(_read_json(run / BEST / BEST_INFO, "timesteps"))
+
+
 def best_return(run: Path) -> float:
     """The mean evaluation return of the model in ``best/`` (``-inf`` if there is none)."""
     path = run / BEST / BEST_INFO

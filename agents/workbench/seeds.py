@@ -48,7 +48,7 @@ from scipy.stats import bootstrap, trim_mean
 from agents.config import TrainConfig
 from agents.controllers.model_folder import read_info, read_model_folder
 from agents.errors import MissingFileError, UserError
-from agents.workbench.runs import read_learning_curve
+from agents.workbench.runs import best_timesteps, read_learning_curve
 from agents.workbench.shipping import choose_run, config_stem, validation_score
 from agents.workbench.validation import CHECKPOINTS, Candidate, candidates
 
@@ -82,7 +82,7 @@ class SeedRun:
     seed
         The training seed.
     timesteps
-        Environment steps trained.
+        Environment steps trained (for the best checkpoint: the steps at which it was saved).
     wall_s
         Training wall-clock seconds.
     validation_score
@@ -156,6 +156,8 @@ def read_seed_runs(paths: Sequence[str | Path], last: int = 10, checkpoint: str 
         info = read_info(path)
         curve = read_learning_curve(path)
         timesteps = info.get("timesteps_done", int(curve["timesteps"][-1]) if len(curve["timesteps"]) else 0)
+        if checkpoint == "best":  # the model's own steps; the wall-clock stays the run's
+            timesteps = best_timesteps(path)
         wall_s = info.get("wall_s", float(curve["wall_s"][-1]) if len(curve["wall_s"]) else math.nan)
         out.append(
             SeedRun(
@@ -470,7 +472,8 @@ def seeds_markdown(report: Mapping[str, Any]) -> str:
         "Better / worse: seeds whose paired difference's 95% t-interval over episodes is above / below 0. "
         "The LQR's training level: its mean return on the config's training distribution; a seed reaches it when "
         f"the mean of {REACH_WINDOW} consecutive training-time evaluations does. Shipped: the seed "
-        "`atmotether ship` chooses, by the training-time evaluations only.",
+        "`atmotether ship` chooses by default (its final model, by the training-time evaluations only; "
+        "`--checkpoint both --validation-episodes N` chooses on held-out episodes instead).",
         "",
         f"| config | seeds | IQM mean return [95% CI] | IQM paired difference vs LQR [95% CI] | seeds better / worse "
         f"than LQR | LQR's training level | seeds at it within {budget} min | shipped seed |",
