@@ -58,7 +58,7 @@ def test_every_subcommand_has_help_from_any_folder(tmp_path, command):
         ],
         "reproduce": ["--out", "--overwrite", "--orbits", "--orbit-phases"],
         "train": ["--config", "--resume", "--seed", "--timesteps", "--eval-freq", "--no-progress"],
-        "ship": ["runs", "--last", "--check-steps"],
+        "ship": ["runs", "--last", "--check-steps", "--checkpoint", "--validation-episodes"],
         "compare": ["--out", "--overwrite", "--agents", "--lqr-episodes"],
         "benchmark": ["--json", "--quick", "--overwrite", "--nmpc"],
         "oracle": [
