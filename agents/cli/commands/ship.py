@@ -65,8 +65,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--validation-episodes",
         type=int,
         default=0,
-        help="choose on this many held-out episodes of the training distribution, paired with the LQR "
-        "(default 0: by the runs' training-time evaluations, final models only)",
+        help="choose on this many held-out episodes of the training distribution, paired with the LQR; 0: by "
+        "the runs' training-time evaluations, final models only",
     )
     parser.add_argument("--workers", type=int, default=1, help="processes for the validation episodes")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
