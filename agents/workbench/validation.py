@@ -111,14 +111,14 @@ class Validation:
 
     def lines(self) -> list[str]:
         """The table the command line prints: one line per candidate, the chosen one marked."""
-        first = next(iter(self.scores.values()))
+        first, chosen = next(iter(self.scores.values())), self.chosen
         out = [
             f"held-out validation: {self.n_episodes} episodes of the training distribution (seed {self.seed}); "
             f"the LQR {first.lqr_mean_return:.1f}, success {first.lqr_success_rate:.0%}"
         ]
         for candidate, s in self.scores.items():
             lo, hi = s.paired_ci95
-            mark = "  <- chosen" if candidate == self.chosen else ""
+            mark = "  <- chosen" if candidate == chosen else ""
             out.append(
                 f"  {candidate.label}: return {s.mean_return:.1f}, success {s.success_rate:.0%}, paired vs the LQR "
                 f"{s.paired_difference:+.1f} [{lo:+.1f}, {hi:+.1f}]{mark}"
