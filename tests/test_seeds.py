@@ -433,6 +433,8 @@ def test_the_validation_choice_is_the_largest_paired_difference():
         return PairedSummary(100.0 + diff, 1.0, 100.0, 1.0, diff, (diff - 1.0, diff + 1.0))
 
     a, b, c = Candidate(Path("r0"), "final"), Candidate(Path("r0"), "best"), Candidate(Path("r1"), "final")
+    with pytest.raises(UserError, match="checkpoint = 'both' must be one of final, best"):
+        Candidate(Path("r0"), "both")  # a model of a run is one or the other
     result = Validation(4, 0, {a: summary(-5.0), b: summary(3.0), c: summary(2.0)})
     assert result.chosen == b
     record = result.record()

@@ -226,6 +226,20 @@ def run_tasks(
     return episodes
 
 
+def run_specs(
+    agents: Sequence[str], specs: Sequence[EpisodeSpec], workers: int = 1, progress: bool = True, desc: str = ""
+) -> list[EpisodeResult]:
+    """Every agent on every episode of ``specs`` (distinct indices), as the paired runner runs a suite: the
+    episodes grouped by their keywords into batches (:func:`chunks`), each batch one task (:func:`run_task`) on
+    one of ``workers`` processes. The results are labelled,
+    in agent then episode order, and do not depend on ``workers``."""
+    tasks = [(agent, chunk) for agent in agents for chunk in chunks(specs)]
+    labels = [agent_label(agent) for agent in agents]
+    episodes = run_tasks(tasks, workers, progress, desc or "episodes")
+    episodes.sort(key=lambda e: (labels.index(e.agent), e.episode))
+    return episodes
+
+
 def as_finished(
     function: Callable[[Item], Result], items: Iterable[Item], workers: int
 ) -> Iterator[tuple[int, Result]]:

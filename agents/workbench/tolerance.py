@@ -76,7 +76,7 @@ from scipy import stats
 
 from agents.controllers.registry import agent_label
 from agents.workbench.evaluation import EPISODE_COLUMNS, EpisodeResult, mean_ci95
-from agents.workbench.runner import build_agent, chunks, parallel_map, run_tasks
+from agents.workbench.runner import build_agent, parallel_map, run_specs
 from agents.workbench.suites import EpisodeSpec, suite_seed
 from tether_env.analysis.equilibrium import (
     Equilibrium,
@@ -439,20 +439,6 @@ def plan_tolerance(
     return TolerancePlan(
         tuple(agents), labels, grids, laws, int(n_episodes), int(seed), workers, env_kwargs, tuple(cases)
     )
-
-
-def run_specs(
-    agents: Sequence[str], specs: Sequence[EpisodeSpec], workers: int = 1, progress: bool = True, desc: str = ""
-) -> list[EpisodeResult]:
-    """Every agent on every episode of ``specs`` (distinct indices), as the paired runner runs a suite: the
-    episodes grouped by their keywords into batches (:func:`agents.workbench.runner.chunks`), each batch one
-    task (:func:`agents.workbench.runner.run_task`) on one of ``workers`` processes. The results are labelled,
-    in agent then episode order, and do not depend on ``workers``."""
-    tasks = [(agent, chunk) for agent in agents for chunk in chunks(specs)]
-    labels = [agent_label(agent) for agent in agents]
-    episodes = run_tasks(tasks, workers, progress, desc or "episodes")
-    episodes.sort(key=lambda e: (labels.index(e.agent), e.episode))
-    return episodes
 
 
 def run_stress(

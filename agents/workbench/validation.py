@@ -30,8 +30,7 @@ import numpy as np
 from agents.config import TrainConfig
 from agents.controllers.model_folder import read_model_folder
 from agents.errors import UserError
-from agents.workbench.evaluation import EpisodeResult
-from agents.workbench.runner import chunks, run_tasks
+from agents.workbench.runner import run_specs
 from agents.workbench.runs import BEST
 from agents.workbench.suites import EpisodeSpec
 from agents.workbench.training_evaluation import PairedSummary, paired_summary
@@ -54,6 +53,10 @@ class Candidate:
 
     run: Path
     checkpoint: str
+
+    def __post_init__(self) -> None:
+        if self.checkpoint not in CHECKPOINTS:
+            raise UserError(f"checkpoint = {self.checkpoint!r} must be one of {', '.join(CHECKPOINTS)}")
 
     @property
     def folder(self) -> Path:
@@ -156,7 +159,7 @@ def validate(
     progress: bool = True,
 ) -> Validation:
     """Play the LQR and every candidate on the same ``n_episodes`` validation episodes of their runs' training
-    distribution, on ``workers`` processes (:func:`agents.workbench.runner.run_tasks`).
+    distribution, on ``workers`` processes (:func:`agents.workbench.runner.run_specs`).
 
     Parameters
     ----------
@@ -183,16 +186,7 @@ def validate(
     specs = validation_episodes(configs[cands[0]], n_episodes, seed)
     labels = {f"candidate{i}": c for i, c in enumerate(cands)}
     names = ["lqr", *(f"{label}={c.folder}" for label, c in labels.items())]
-    tasks = [(name, chunk) for name in names for chunk in chunks(specs)]
-    episodes = run_tasks(tasks, workers, progress, desc="validation")
-    played = _by_agent(episodes)
-    scores = {c: paired_summary(played[label], played["lqr"]) for label, c in labels.items()}
+    episodes = run_specs(names, specs, workers, progress, "validation")
+    lqr = [e for e in episodes if e.agent == "lqr"]
+    scores = {c: paired_summary([e for e in episodes if e.agent == label], lqr) for label, c in labels.items()}
     return Validation(n_episodes, seed, scores)
-
-
-def _by_agent(episodes: Sequence[EpisodeResult]) -> dict[str, list[EpisodeResult]]:
-    """The episodes per agent label, in episode order (the runner yields them as they finish)."""
-    out: dict[str, list[EpisodeResult]] = {}
-    for episode in sorted(episodes, key=lambda e: e.episode):
-        out.setdefault(episode.agent, []).append(episode)
-    return out
